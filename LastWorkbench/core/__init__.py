@@ -1,0 +1,1 @@
+"""Pure numpy/scipy core of LastWorkbench: no FreeCAD import anywhere below here."""
