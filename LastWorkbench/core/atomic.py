@@ -19,6 +19,7 @@ def atomic_path(path):
     base, ext = os.path.splitext(os.path.basename(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".part{ext}", dir=folder)
     os.close(fd)
+    os.unlink(tmp)      # writers such as FreeCAD's saveAs back up an existing file
     try:
         yield tmp
         os.replace(tmp, path)

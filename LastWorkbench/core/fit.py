@@ -1,0 +1,167 @@
+"""Least-squares closed NURBS fit of one cross-section (paper section 3.1).
+
+Written here rather than taken from a library because none does what the paper asks
+on closed data: OCCT's approximate() is not periodic (a kink at the seam) and fits the
+noise with hundreds of poles; scipy's splprep(per=1) places knots at every data point
+or needs a smoothing factor guessed up front.  What we take from scipy is the B-spline
+machinery (design matrices, see bspline.py).
+
+The loop: chord-length (or centripetal) parameters over the closed polygon, knots by
+averaging the parameters (NURBS Book eq. 9.68-9.69, periodic form) so every span holds
+data, a linear least-squares solve with a small bending-energy fairness term, parameter
+correction by projecting each point onto the curve, then knots inserted in the spans
+whose error exceeds the tolerance, until the max deviation is within tolerance or the
+remaining error in every offending span is indistinguishable from scan noise.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bspline import ClosedNurbs, PeriodicBasis
+from .errors import FitError
+
+# A span is refined only while its RMS error exceeds this multiple of the noise floor.
+NOISE_MARGIN = 1.5
+# Spans whose error is below this fraction of the worst span's wait for the next round.
+REFINE_FRACTION = 0.5
+
+
+@dataclass
+class FitResult:
+    curve: ClosedNurbs
+    max_deviation: float           # mm, orthogonal distance data -> curve
+    rms_deviation: float
+    noise_sigma: float             # mm, noise floor estimated from the data
+    n_points: int
+    iterations: int
+    stopped: str                   # "tolerance" | "noise floor" | "max poles"
+    params: np.ndarray = field(repr=False, default=None)
+
+
+def _parameters(points, method):
+    seg = np.linalg.norm(np.diff(np.vstack([points, points[:1]]), axis=0), axis=1)
+    if method == "centripetal":
+        seg = np.sqrt(seg)
+    elif method != "chord":
+        raise ValueError(f"unknown parametrisation {method!r}: use 'chord' or 'centripetal'")
+    u = np.concatenate([[0.0], np.cumsum(seg)])
+    return u[:-1], u[-1]
+
+
+def averaged_knots(params, period, n_spans):
+    """n_spans+1 periodic knots at evenly spaced positions of the data's parameters."""
+    m = len(params)
+    x = np.arange(n_spans) * (m / n_spans)
+    ext = np.concatenate([params, [period]])
+    inner = np.interp(x, np.arange(m + 1), ext)
+    return np.concatenate([inner, [period]])
+
+
+def _fairness_penalty(n):
+    """Periodic second differences of the poles (a P-spline penalty, Eilers & Marx):
+    a cheap stand-in for bending energy that bridges scan holes and tames noise."""
+    d2 = np.zeros((n, n))
+    i = np.arange(n)
+    d2[i, i] = -2.0
+    d2[i, (i + 1) % n] = 1.0
+    d2[i, (i - 1) % n] = 1.0
+    return d2.T @ d2
+
+
+def _solve(basis, params, points, fairness):
+    a = basis.design(params)
+    ata = a.T @ a
+    pen = _fairness_penalty(basis.n)
+    lam = fairness * np.trace(ata) / np.trace(pen)
+    return np.linalg.solve(ata + lam * pen, a.T @ points)
+
+
+def _project(curve, points, u, steps=1):
+    """Newton steps on (C(u) - q) . C'(u) = 0: orthogonal foot points for each datum.
+
+    Returns the new parameters and the distances at them (weights are all 1 here)."""
+    b = curve.basis
+    for _ in range(steps):
+        c0, c1, c2 = (b.evaluate(curve.poles, u, d) for d in (0, 1, 2))
+        r = c0 - points
+        f = np.einsum("ij,ij->i", r, c1)
+        df = np.einsum("ij,ij->i", c1, c1) + np.einsum("ij,ij->i", r, c2)
+        step = np.where(df > 1e-12, f / np.where(df > 1e-12, df, 1.0), 0.0)
+        # never jump more than a fraction of the local span: keeps data order
+        limit = 0.5 * np.diff(curve.knots)[curve.basis.span_index(u)]
+        u = curve.basis.wrap(u - np.clip(step, -limit, limit))
+    return u, np.linalg.norm(b.evaluate(curve.poles, u) - points, axis=1)
+
+
+def estimate_noise(points):
+    """Noise floor (mm) from the data alone: robust spread of the 4th differences of the
+    ordered points across the contour (a smooth contour's 4th differences vanish as h^4,
+    white noise's have variance 70 sigma^2)."""
+    d4 = (np.roll(points, 2, 0) - 4 * np.roll(points, 1, 0) + 6 * points
+          - 4 * np.roll(points, -1, 0) + np.roll(points, -2, 0))
+    tangent = np.roll(points, -1, 0) - np.roll(points, 1, 0)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    across = d4 - np.einsum("ij,ij->i", d4, tangent)[:, None] * tangent
+    spread = np.linalg.norm(across, axis=1) if points.shape[1] == 2 else np.linalg.norm(across, axis=1)
+    # |normal component| is half-normal: median = 0.6745 * sqrt(70) * sigma
+    return float(np.median(spread) / (0.6745 * np.sqrt(70.0)))
+
+
+def fit_closed_section(points, tolerance=0.05, degree=3, parametrization="chord",
+                       fairness=1e-7, max_poles=None, initial_poles=8, where="section"):
+    """Fit a periodic NURBS (weights 1) to an ordered closed polygon of points (m, 2|3)."""
+    q = np.asarray(points, dtype=float)
+    if q.ndim != 2 or q.shape[1] not in (2, 3):
+        raise FitError(where, f"points must be an (m, 2) or (m, 3) array, got shape {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise FitError(where, f"{int((~np.isfinite(q)).any(axis=1).sum())} points have NaN or Inf coordinates")
+    keep = np.linalg.norm(q - np.roll(q, 1, axis=0), axis=1) > 1e-9
+    q = q[keep]
+    need = 2 * degree + 2
+    if len(q) < need:
+        raise FitError(where, f"{len(q)} distinct points; a closed degree-{degree} fit needs at least {need}")
+    if tolerance <= 0:
+        raise FitError(where, f"tolerance must be positive, got {tolerance}")
+    m = len(q)
+    u, period = _parameters(q, parametrization)
+    if period <= 0:
+        raise FitError(where, "all points coincide")
+    max_poles = int(max_poles or max(need, min(m // 2, 500)))
+    sigma = estimate_noise(q) if m >= 4 * need else 0.0
+
+    knots = averaged_knots(u, period, max(need, min(initial_poles, max_poles)))
+    stopped, it = "max poles", 0
+    while True:
+        it += 1
+        basis = PeriodicBasis(knots, degree)
+        curve = ClosedNurbs(_solve(basis, u, q, fairness), knots, degree)
+        u, dist = _project(curve, q, u)
+        if dist.max() <= tolerance:
+            stopped = "tolerance"
+            break
+        span = basis.span_index(u)
+        n = basis.n
+        count = np.bincount(span, minlength=n)
+        worst = np.zeros(n)
+        np.maximum.at(worst, span, dist)
+        rms = np.sqrt(np.bincount(span, weights=dist ** 2, minlength=n) / np.maximum(count, 1))
+        bad = np.flatnonzero((worst > tolerance) & (rms > NOISE_MARGIN * sigma) & (count >= 2))
+        if len(bad) == 0:
+            stopped = "noise floor"
+            break
+        room = max_poles - n
+        if room <= 0:
+            break
+        # the worst spans first; spans far below the worst wait (they often heal when
+        # their neighbours are refined), which saves poles
+        bad = bad[worst[bad] >= REFINE_FRACTION * worst[bad].max()]
+        bad = bad[np.argsort(-worst[bad])][:room]
+        # new knot at the median parameter of the span's data keeps data on both sides
+        order = np.argsort(u, kind="stable")
+        first = np.concatenate([[0], np.cumsum(count)])
+        new = u[order[(first[bad] + first[bad + 1]) // 2]]
+        knots = np.unique(np.concatenate([knots, new]))
+        if len(knots) - 1 == n:           # medians fell on existing knots: nothing to gain
+            break
+    return FitResult(curve, float(dist.max()), float(np.sqrt(np.mean(dist ** 2))), sigma,
+                     m, it, stopped, u)

@@ -1,0 +1,26 @@
+"""Shared test set-up: the checkout on sys.path, FreeCAD importable, sample paths."""
+import os
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+SAMPLES = os.path.join(ROOT, "resources", "samples")
+ARTIFACTS = os.path.join(ROOT, "tests", "artifacts")
+
+
+@pytest.fixture(scope="session")
+def freecad():
+    from LastWorkbench.freecad_env import import_freecad
+    try:
+        return import_freecad()
+    except ImportError as exc:
+        pytest.skip(str(exc))
+
+
+@pytest.fixture
+def artifacts():
+    os.makedirs(ARTIFACTS, exist_ok=True)
+    return ARTIFACTS
