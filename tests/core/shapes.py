@@ -36,3 +36,12 @@ def ellipsoid_mesh(a=50.0, b=30.0, c=130.0, nu=120, nv=80, y0=30.0):
         base = (rows - 1) * nu
         faces.append([north, base + j, base + (j + 1) % nu])
     return verts, np.array(faces)
+
+
+def ellipsoid_cloud(n=200000, a=50.0, b=30.0, c=130.0, y0=30.0, rng=None):
+    """Points scattered over the same ellipsoid (uniform in z and angle)."""
+    rng = rng or np.random.default_rng(1)
+    z = rng.uniform(0, 2 * c, n)
+    th = rng.uniform(0, 2 * np.pi, n)
+    s = np.sqrt(np.clip(1 - ((z - c) / c) ** 2, 0, 1))
+    return np.c_[a * s * np.cos(th), b * s * np.sin(th) + y0, z]
