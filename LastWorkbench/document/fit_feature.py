@@ -1,0 +1,125 @@
+"""The Fit document object: closed NURBS cross-sections of a foot or last scan.
+
+A thin Part::FeaturePython over core.scanfit.fit_scan (CurvesWB style).  Its Shape is a
+compound of edges whose curves are periodic Part.BSplineCurve sections in the canonical
+frame; its Placement puts them back on the scan (scan placement x inverse frame), so
+they overlay the scan in the 3D view.  Changing Tolerance, Spacing, Degree, Units or
+Parametrization marks it for recompute.  The proxy keeps no state: everything lives in
+properties, which FreeCAD saves and restores.
+"""
+import numpy as np
+
+import FreeCAD
+
+from LastWorkbench.core.errors import LastWBError
+from LastWorkbench.core.scanfit import fit_scan
+from LastWorkbench.document.convert import scan_from_object, sections_compound
+
+UNITS = ["auto", "mm", "cm", "m", "in"]
+PARAMETRIZATIONS = ["chord", "centripetal"]
+
+
+def _progress_indicator(total, label):
+    """FreeCAD's progress bar when there is one (the GUI status bar), else nothing."""
+    try:
+        bar = FreeCAD.Base.ProgressIndicator()
+        bar.start(label, total)
+    except Exception:   # console builds without a progress indicator
+        return None, None
+    return bar, (lambda done, n, msg="": bar.next())
+
+
+class FitFeature:
+    """Proxy of a Fit object (module and class names are stored in saved files: keep them)."""
+
+    def __init__(self, obj):
+        obj.Proxy = self
+        self.setup_properties(obj)
+
+    def setup_properties(self, obj):
+        have = set(obj.PropertiesList)
+
+        def add(kind, name, group, doc, value=None, read_only=False):
+            if name in have:
+                return
+            obj.addProperty(kind, name, group, doc)
+            if value is not None:
+                setattr(obj, name, value)
+            if read_only:
+                obj.setEditorMode(name, 1)
+
+        add("App::PropertyLink", "Source", "Fit", "Scan to fit: a Mesh, Points or Part object")
+        add("App::PropertyLength", "Tolerance", "Fit", "Max deviation of each section from the scan", 0.05)
+        add("App::PropertyLength", "Spacing", "Fit", "Distance between cross-sections along the foot", 2.0)
+        add("App::PropertyIntegerConstraint", "Degree", "Fit", "Degree of the NURBS sections", (3, 2, 5, 1))
+        add("App::PropertyEnumeration", "Units", "Fit", "Units of the scan file (auto: from the foot length)", UNITS)
+        add("App::PropertyEnumeration", "Parametrization", "Fit", "Parameters of the data points", PARAMETRIZATIONS)
+        add("App::PropertyFloatList", "SectionZ", "Result", "z of each section in the canonical frame (mm)", read_only=True)
+        add("App::PropertyIntegerList", "PoleCounts", "Result", "Poles of each section", read_only=True)
+        add("App::PropertyFloatList", "Deviations", "Result", "Max deviation of each section (mm)", read_only=True)
+        add("App::PropertyIntegerList", "PointCounts", "Result", "Scan points of each section", read_only=True)
+        add("App::PropertyLength", "MaxDeviation", "Result", "Largest deviation over all sections", read_only=True)
+        add("App::PropertyMatrix", "ScanToCanonical", "Result", "Scan (mm) to canonical frame", read_only=True)
+        add("App::PropertyFloatList", "AxisX", "Result", "Common axis x(z), polynomial coefficients", read_only=True)
+        add("App::PropertyFloatList", "AxisY", "Result", "Common axis y(z), polynomial coefficients", read_only=True)
+        add("App::PropertyStringList", "Notes", "Result", "What was assumed or dropped", read_only=True)
+
+    # persistence: no state beyond the properties (0.20 uses __getstate__, 0.21+ dumps)
+    def __getstate__(self):
+        return None
+
+    def __setstate__(self, state):
+        return None
+
+    dumps, loads = __getstate__, __setstate__
+
+    def onDocumentRestored(self, obj):
+        self.setup_properties(obj)      # files from older versions get new properties
+
+    def execute(self, obj):
+        if obj.Source is None:
+            raise ValueError(f"{obj.Label}: no Source scan is set")
+        scan = scan_from_object(obj.Source)
+        bar, progress = _progress_indicator(1, f"Fitting sections of {obj.Source.Label}")
+        try:
+            result = fit_scan(scan, spacing=obj.Spacing.Value, tolerance=obj.Tolerance.Value,
+                              degree=obj.Degree, units=None if obj.Units == "auto" else obj.Units,
+                              parametrization=obj.Parametrization)
+        except LastWBError as exc:
+            FreeCAD.Console.PrintError(f"Fit: {exc}\n")
+            raise
+        finally:
+            if bar is not None:
+                bar.stop()
+        apply_result(obj, result)
+
+
+def apply_result(obj, result):
+    """Fill a Fit object from a ScanFit (also used by the CLI, which fitted already)."""
+    obj.Shape = sections_compound([s.curve for s in result.sections])
+    obj.SectionZ = [s.z for s in result.sections]
+    obj.PoleCounts = [len(s.curve.poles) for s in result.sections]
+    obj.Deviations = [s.max_deviation for s in result.sections]
+    obj.PointCounts = [s.n_points for s in result.sections]
+    obj.MaxDeviation = max(s.max_deviation for s in result.sections)
+    obj.ScanToCanonical = FreeCAD.Matrix(*np.asarray(result.frame_matrix).ravel().tolist())
+    obj.AxisX = [float(c) for c in result.axis[0]]
+    obj.AxisY = [float(c) for c in result.axis[1]]
+    obj.Notes = list(result.notes)
+    source_placement = obj.Source.Placement if obj.Source is not None else FreeCAD.Placement()
+    to_scan = FreeCAD.Placement(obj.ScanToCanonical.inverse())
+    obj.Placement = source_placement.multiply(to_scan)
+
+
+def make_fit(doc, source, name="Fit", **params):
+    """Add a Fit object for `source`; params set Tolerance, Spacing, Degree, Units..."""
+    obj = doc.addObject("Part::FeaturePython", name)
+    FitFeature(obj)
+    obj.Source = source
+    for key, value in params.items():
+        if value is not None:
+            setattr(obj, key, value)
+    if FreeCAD.GuiUp:
+        from LastWorkbench.gui.view_providers import ViewProviderFit
+        ViewProviderFit(obj.ViewObject)
+    return obj
