@@ -20,8 +20,18 @@ import numpy as np
 from .bspline import ClosedNurbs, PeriodicBasis
 from .errors import FitError
 
-# A span is refined only while its RMS error exceeds this multiple of the noise floor.
-NOISE_MARGIN = 1.5
+# A span is refined while its error is unlikely to be noise alone: its mean squared
+# error above the chi-square quantile below (per point), or any point beyond
+# NOISE_PEAK noise sigmas (a corner, a bridged hole's edge).
+NOISE_QUANTILE_Z = 3.719      # the normal quantile of 0.9999
+NOISE_PEAK = 5.0
+
+
+def chi2_quantile_per_dof(k):
+    """Wilson-Hilferty chi-square quantile / k (scipy.stats costs more than the fit)."""
+    k = np.maximum(k, 1).astype(float)
+    h = 2.0 / (9.0 * k)
+    return (1.0 - h + NOISE_QUANTILE_Z * np.sqrt(h)) ** 3
 # Spans whose error is below this fraction of the worst span's wait for the next round.
 REFINE_FRACTION = 0.5
 
@@ -145,7 +155,8 @@ def fit_closed_section(points, tolerance=0.05, degree=3, parametrization="chord"
         worst = np.zeros(n)
         np.maximum.at(worst, span, dist)
         rms = np.sqrt(np.bincount(span, weights=dist ** 2, minlength=n) / np.maximum(count, 1))
-        bad = np.flatnonzero((worst > tolerance) & (rms > NOISE_MARGIN * sigma) & (count >= 2))
+        beyond_noise = (rms ** 2 > sigma ** 2 * chi2_quantile_per_dof(count)) | (worst > NOISE_PEAK * sigma)
+        bad = np.flatnonzero((worst > tolerance) & beyond_noise & (count >= 1))
         if len(bad) == 0:
             stopped = "noise floor"
             break
