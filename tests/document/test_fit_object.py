@@ -35,7 +35,7 @@ def test_part_curve_equals_core_curve(freecad):
 def test_fit_object_recomputes_and_survives_save(doc, freecad, tmp_path):
     from LastWorkbench.document.convert import mesh_from_arrays
     from LastWorkbench.document.fit_feature import make_fit
-    v, f = ellipsoid_mesh()
+    v, f = ellipsoid_mesh(nu=360, nv=160)     # facets 0.002 mm off the ellipse: 0.02 is reachable
     scan = doc.addObject("Mesh::Feature", "Scan")
     scan.Mesh = mesh_from_arrays(v, f)
     fit = make_fit(doc, scan, Tolerance=0.05, Spacing=4.0)
