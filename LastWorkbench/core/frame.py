@@ -58,8 +58,9 @@ def _plantar_normal(points, where):
     cand = np.argsort(-area)[:200]
     support = (normals[cand] @ normals.T > cos_lim) @ area
     best = int(cand[np.argmax(support)])
-    group = normals @ normals[best] > cos_lim
-    n = (normals[group] * area[group, None]).sum(axis=0)
+    # the largest facet of that group is an exact supporting plane (3 contact points)
+    group = np.flatnonzero(normals @ normals[best] > cos_lim)
+    n = normals[group[np.argmax(area[group])]]
     return n / np.linalg.norm(n), float(support.max())
 
 
