@@ -1,40 +1,12 @@
-"""`lastwb`: the pipeline from the command line (runs without the FreeCAD GUI).
-
-Problems with the input end in one line on stderr, `lastwb: error: WHERE: WHAT`, and
-exit status 2; no output file is left behind (every file is written to a temporary
-name and renamed when complete).
-"""
+"""`lastwb fit` and `lastwb demo`."""
 import argparse
 import json
 import os
 import sys
-import time
 
+from LastWorkbench.cli.main import Progress
 from LastWorkbench.core.atomic import atomic_open
 from LastWorkbench.core.errors import LastWBError
-
-EXIT_BAD_INPUT = 2
-
-
-class Progress:
-    """A one-line progress bar on stderr (quiet when stderr is not a terminal)."""
-
-    def __init__(self, label, stream=sys.stderr):
-        self.label, self.stream = label, stream
-        self.tty = stream.isatty()
-        self.last = 0.0
-
-    def __call__(self, done, total, message=""):
-        now = time.monotonic()
-        if not self.tty or (done < total and now - self.last < 0.1):
-            return
-        self.last = now
-        width = 30
-        fill = int(width * done / max(total, 1))
-        self.stream.write(f"\r{self.label} [{'#' * fill}{'.' * (width - fill)}] {done}/{total} {message[:40]:40s}")
-        if done >= total:
-            self.stream.write("\n")
-        self.stream.flush()
 
 
 def _load_scan(path):
@@ -42,8 +14,16 @@ def _load_scan(path):
     return read_scan(path)
 
 
+def check_fit_args(args):
+    if not 0.5 <= args.spacing <= 20:
+        raise LastWBError("--spacing", f"{args.spacing} mm is outside 0.5-20 mm")
+    if not 0 < args.tolerance <= 5:
+        raise LastWBError("--tolerance", f"{args.tolerance} mm is outside (0, 5] mm")
+
+
 def cmd_fit(args):
     from LastWorkbench.core.scanfit import fit_scan
+    check_fit_args(args)
     scan = _load_scan(args.scan)
     result = fit_scan(scan, spacing=args.spacing, tolerance=args.tolerance, units=args.units,
                       parametrization=args.param, progress=Progress("fit"))
@@ -83,9 +63,9 @@ def cmd_demo(args):
     return 0
 
 
-def build_parser():
-    p = argparse.ArgumentParser(prog="lastwb", description="Foot scan to custom shoe last.")
-    sub = p.add_subparsers(dest="command", required=True)
+
+
+def register(sub):
     f = sub.add_parser("fit", help="fit closed NURBS cross-sections to a foot or last scan")
     f.add_argument("scan", help="STL, PLY, OBJ, XYZ/ASC/CSV or PCD file")
     f.add_argument("--tolerance", type=float, default=0.05, help="max deviation in mm (default 0.05)")
@@ -98,26 +78,3 @@ def build_parser():
     d = sub.add_parser("demo", help="run the pipeline on the bundled sample foot")
     d.add_argument("--out", default="build/demo")
     d.set_defaults(func=cmd_demo)
-    return p
-
-
-def main(argv=None):
-    args = build_parser().parse_args(argv)
-    if getattr(args, "spacing", None) is not None and not (0.5 <= args.spacing <= 20):
-        print(f"lastwb: error: --spacing: {args.spacing} mm is outside 0.5-20 mm", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if getattr(args, "tolerance", None) is not None and not (0 < args.tolerance <= 5):
-        print(f"lastwb: error: --tolerance: {args.tolerance} mm is outside (0, 5] mm", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    try:
-        return args.func(args)
-    except LastWBError as exc:
-        print(f"lastwb: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("lastwb: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

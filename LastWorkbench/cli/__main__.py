@@ -1,0 +1,5 @@
+import sys
+
+from LastWorkbench.cli.main import main
+
+sys.exit(main())
