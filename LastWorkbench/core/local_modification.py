@@ -1,0 +1,221 @@
+"""Local adaptive modification of a closed NURBS section (paper section 4.2).
+
+The paper changes control points AND weights together, by the minimum change of a thin
+beam's strain energy, subject to point constraints.  Written here because no library
+does it: OCCT's movePoint moves poles by a least-norm change (not energy, no weights).
+
+Homogeneous form.  With eps_i = (w_i d_i, w_i), P^h(u) = sum N_i(u) w_i d_i and
+w^h(u) = sum N_i(u) w_i, the curve is p = P^h / w^h, and a change deps = (dP, dw) moves it
+by dp = (dP^h - p dw^h) / w^h to first order (the paper's eq. 5 rearranged), linear in
+deps; so are dp' and dp''.  Constraint rows hold the point's new position and, with the
+derivative rows, its tangent (and curvature), so the change blends in instead of
+kinking.  The objective is a strain energy of the change, x^T Q x, and the solution is
+the paper's eq. (7): x = Q^-1 A^T (A Q^-1 A^T)^-1 b.  The first-order step is followed
+by one exact pole-only correction (with the weights fixed the curve is linear in its
+poles), so the constraints hold to rounding.
+
+Decisions the paper leaves open (ALGORITHM.md):
+- L is singular (translations bend nothing), and bending energy alone would rather
+  translate the whole section than bulge it locally.  We minimise the energy of a beam
+  on an elastic (Winkler) foundation instead: int |dp''|^2 + int |dp|^2 / l^4, with the
+  mass matrix int N_i N_j for the second term.  M is then definite, and l, the
+  `blend_length` (mm of girth, since sections are parametrised by arc length), sets how
+  far the change spreads on either side of a constraint.
+- Points and weights are not in the same units, so the energy is not taken on the
+  homogeneous coordinates as such: we use the first-order CARTESIAN change
+  dp = (dP^h - p dw^h) / w^h, whose energy is a quadratic form Q in (dP, dw).  Then
+  control points and weights are traded off by what they do to the curve, and the
+  control-points-only change (use_weights=False: dw = 0) is a special case, never better.
+- Weights must stay positive: a solution that would make any weight < 10 % of its old
+  value is refused with a reason.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bspline import ClosedNurbs
+from .errors import LastWBError
+
+
+@dataclass
+class PointConstraint:
+    u: float                       # curve parameter of the shape point
+    displacement: np.ndarray       # required change of the point (dim,)
+    hold_tangent: bool = True      # derivative row: the tangent stays as it was
+    hold_curvature: bool = False   # second-derivative row: so does the curvature
+
+
+@dataclass
+class Modification:
+    curve: ClosedNurbs
+    residual: float                # max |p_new(u_l) - target_l|, mm
+    energy: float                  # strain_energy_change(old, new, blend_length)
+    min_weight: float
+    max_weight: float = 1.0
+    notes: list = field(default_factory=list)
+
+
+def strain_energy_change(old, new, blend_length=None, samples=4000):
+    """int |new'' - old''|^2 du (the paper's beam energy), plus the foundation term
+    int |new - old|^2 / l^4 when blend_length l is given: what modify_section minimises."""
+    u = old.knots[0] + old.period * (np.arange(samples) + 0.5) / samples
+    d = new.evaluate(u, 2) - old.evaluate(u, 2)
+    e = np.sum(d * d)
+    if blend_length:
+        d0 = new.evaluate(u) - old.evaluate(u)
+        e += np.sum(d0 * d0) / blend_length ** 4
+    return float(e * old.period / samples)
+
+
+def _linear_maps(curve, u):
+    """Matrices D0, D1, D2 of shape (len(u), dim, n*dim + n): dp^(k)(u) = Dk x to first
+    order in x = [dP (pole-major per coordinate), dw]; exact when dw = 0."""
+    b = curve.basis
+    n, dim = curve.poles.shape
+    u = b.wrap(np.atleast_1d(u))
+    N0, N1, N2 = (b.design(u, k) for k in (0, 1, 2))
+    h = curve.homogeneous
+    H0, H1, H2 = (b.evaluate(h, u, k) for k in (0, 1, 2))
+    W, W1, W2 = H0[:, -1:], H1[:, -1:], H2[:, -1:]
+    p0 = H0[:, :-1] / W
+    p1 = (H1[:, :-1] - W1 * p0) / W
+    p2 = (H2[:, :-1] - 2 * W1 * p1 - W2 * p0) / W
+    m, nv = len(u), n * dim + n
+    D = np.zeros((3, m, dim, nv))
+    for k in range(dim):
+        c = slice(k * n, (k + 1) * n)
+        g = np.zeros((3, m, nv))            # g = dP^h_k - p_k dw^h and its derivatives
+        g[0][:, c], g[1][:, c], g[2][:, c] = N0, N1, N2
+        g[0][:, dim * n:] = -p0[:, k:k + 1] * N0
+        g[1][:, dim * n:] = -p1[:, k:k + 1] * N0 - p0[:, k:k + 1] * N1
+        g[2][:, dim * n:] = -p2[:, k:k + 1] * N0 - 2 * p1[:, k:k + 1] * N1 - p0[:, k:k + 1] * N2
+        d0 = g[0] / W                                      # dp = g / W
+        d1 = (g[1] - W1 * d0) / W
+        d2 = (g[2] - 2 * W1 * d1 - W2 * d0) / W
+        D[0][:, k], D[1][:, k], D[2][:, k] = d0, d1, d2
+    return D, (p0, p1, p2)
+
+
+def _energy_operator(curve, blend_length, samples=512):
+    """Q with x^T Q x = int |dp''|^2 + |dp|^2 / l^4: a thin beam on an elastic foundation."""
+    u = curve.knots[0] + curve.period * (np.arange(samples) + 0.5) / samples
+    D, _ = _linear_maps(curve, u)
+    du = curve.period / samples
+    d0 = D[0].reshape(-1, D.shape[-1])
+    d2 = D[2].reshape(-1, D.shape[-1])
+    return (d2.T @ d2 + d0.T @ d0 / blend_length ** 4) * du
+
+
+def _constraint_rows(curve, constraints, targets):
+    """Rows A x = b taking the current curve to the targets (point, tangent, curvature)."""
+    us = np.array([c.u for c in constraints])
+    D, (p0, p1, p2) = _linear_maps(curve, us)
+    rows, rhs = [], []
+    for i, c in enumerate(constraints):
+        point, tangent, curvature = targets[i]
+        rows.append(D[0][i])
+        rhs.append(point - p0[i])
+        if c.hold_tangent:
+            rows.append(D[1][i])
+            rhs.append(tangent - p1[i])
+        if c.hold_curvature:
+            rows.append(D[2][i])
+            rhs.append(curvature - p2[i])
+    return np.vstack(rows), np.concatenate(rhs)
+
+
+def _apply(curve, x, use_weights):
+    n, dim = curve.poles.shape
+    dP = x[:dim * n].reshape(dim, n).T
+    dw = x[dim * n:] if use_weights else np.zeros(n)
+    w_new = curve.weights + dw
+    if np.any(w_new <= 0.1 * curve.weights):
+        return None
+    Ph = curve.poles * curve.weights[:, None] + dP
+    return ClosedNurbs(Ph / w_new[:, None], curve.knots, curve.degree, w_new)
+
+
+def _kkt(Q, g, A, rhs):
+    """min 1/2 x^T Q x + g^T x subject to A x = rhs (the paper's eq. 7 when g = 0)."""
+    Qi_At = np.linalg.solve(Q, A.T)
+    Qi_g = np.linalg.solve(Q, g)
+    lam = np.linalg.lstsq(A @ Qi_At, rhs + A @ Qi_g, rcond=None)[0]
+    return Qi_At @ lam - Qi_g
+
+
+def _pole_only(curve, constraints, targets, blend_length):
+    """Minimum-energy pole change meeting the constraints: exact, the curve being linear
+    in its poles when the weights stay."""
+    n, dim = curve.poles.shape
+    A, rhs = _constraint_rows(curve, constraints, targets)
+    Q = _energy_operator(curve, blend_length)[:dim * n, :dim * n]
+    Q = Q + 1e-9 * np.trace(Q) / len(Q) * np.eye(len(Q))
+    return _apply(curve, _kkt(Q, np.zeros(len(Q)), A[:, :dim * n], rhs), False)
+
+
+def _weights_descent(original, start, constraints, targets, blend_length, iterations, samples=512):
+    """Gauss-Newton on the true energy of the change over poles AND weights, each step
+    projected back onto the constraints by a pole-only correction; only steps that lower
+    the energy are taken, so the result is never worse than the pole-only change."""
+    n, dim = original.poles.shape
+    u = original.knots[0] + original.period * (np.arange(samples) + 0.5) / samples
+    ref0, ref2 = original.evaluate(u), original.evaluate(u, 2)
+    du = original.period / samples
+    best, best_e = start, strain_energy_change(original, start, blend_length)
+    pts = original.sample(256)
+    scale = float(np.mean(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))
+    for _ in range(iterations):
+        D, _ = _linear_maps(best, u)
+        d0, d2 = D[0].reshape(-1, D.shape[-1]), D[2].reshape(-1, D.shape[-1])
+        r0 = (best.evaluate(u) - ref0).ravel()
+        r2 = (best.evaluate(u, 2) - ref2).ravel()
+        Q = (d2.T @ d2 + d0.T @ d0 / blend_length ** 4) * du
+        g = (d2.T @ r2 + d0.T @ r0 / blend_length ** 4) * du
+        ridge = np.ones(len(Q))
+        ridge[dim * n:] = scale ** 2        # weights in length units
+        Q = Q + 1e-6 * np.trace(Q) / len(Q) * np.diag(ridge)
+        A, rhs = _constraint_rows(best, constraints, targets)
+        gauge = np.zeros(A.shape[1])        # scaling all eps_i alike changes nothing
+        gauge[dim * n:] = 1.0
+        x = _kkt(Q, g, np.vstack([A, gauge]), np.r_[rhs, 0.0])
+        improved = False
+        for alpha in (1.0, 0.5, 0.25):
+            cand = _apply(best, alpha * x, True)
+            if cand is None:
+                continue
+            cand = _pole_only(cand, constraints, targets, blend_length)
+            e = strain_energy_change(original, cand, blend_length)
+            if e < best_e * (1 - 1e-6):
+                best, best_e, improved = cand, e, True
+                break
+        if not improved:
+            break
+    return best
+
+
+def modify_section(curve, constraints, use_weights=True, blend_length=12.0, iterations=6,
+                   where="section"):
+    """Apply point constraints to a closed section by the minimum strain-energy change of
+    control points and weights (use_weights=False: control points only)."""
+    if not constraints:
+        return Modification(curve, 0.0, 0.0, float(curve.weights.min()), float(curve.weights.max()))
+    n, dim = curve.poles.shape
+    for c in constraints:
+        if np.shape(c.displacement) != (dim,) or not np.all(np.isfinite(c.displacement)):
+            raise LastWBError(where, f"constraint displacement must be {dim} finite numbers")
+    if blend_length <= 0:
+        raise LastWBError(where, f"blend length must be positive, got {blend_length}")
+    us = np.array([c.u for c in constraints])
+    _, (p0, p1, p2) = _linear_maps(curve, us)
+    targets = [(p0[i] + np.asarray(c.displacement, float), p1[i], p2[i]) for i, c in enumerate(constraints)]
+    A, _ = _constraint_rows(curve, constraints, targets)
+    if np.linalg.matrix_rank(A[:, :dim * n]) < len(A):
+        raise LastWBError(where, f"{len(constraints)} constraints are too many or too close together "
+                                 f"for a section of {n} poles")
+    new = _pole_only(curve, constraints, targets, blend_length)
+    if use_weights:
+        new = _weights_descent(curve, new, constraints, targets, blend_length, iterations)
+    got = np.array([new.evaluate([c.u])[0] for c in constraints])
+    residual = float(np.abs(got - np.array([t[0] for t in targets])).max())
+    return Modification(new, residual, strain_energy_change(curve, new, blend_length),
+                        float(new.weights.min()), float(new.weights.max()))
