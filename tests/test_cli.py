@@ -44,7 +44,9 @@ def test_fit_writes_curves_json(fitted):
         assert all(abs(p[2] - s["z"]) < 1e-9 for p in s["poles"])
         assert s["n_points"] >= 16
         # within tolerance, or stopped at the sample's 0.05 mm scan noise
-        assert s["max_deviation"] <= 0.05 or (s["stopped"] == "noise floor" and s["max_deviation"] < 0.35)
+        assert s["max_deviation"] <= 0.05 or (
+            s["stopped"] == "noise floor" and s["max_deviation"] < 6 * s["noise_sigma"])
+        assert len(s["poles"]) < 60
     assert "wrote" in proc.stdout and "units: assumed mm" in proc.stderr
 
 

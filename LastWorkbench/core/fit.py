@@ -25,6 +25,8 @@ from .errors import FitError
 # NOISE_PEAK noise sigmas (a corner, a bridged hole's edge).
 NOISE_QUANTILE_Z = 3.719      # the normal quantile of 0.9999
 NOISE_PEAK = 5.0
+# 4th differences for the noise floor are taken between points this far apart (mm).
+NOISE_LAG_MM = 2.5
 
 
 def chi2_quantile_per_dof(k):
@@ -33,7 +35,7 @@ def chi2_quantile_per_dof(k):
     h = 2.0 / (9.0 * k)
     return (1.0 - h + NOISE_QUANTILE_Z * np.sqrt(h)) ** 3
 # Spans whose error is below this fraction of the worst span's wait for the next round.
-REFINE_FRACTION = 0.5
+REFINE_FRACTION = 0.7
 
 
 @dataclass
@@ -103,22 +105,25 @@ def _project(curve, points, u, steps=1):
     return u, np.linalg.norm(b.evaluate(curve.poles, u) - points, axis=1)
 
 
-def estimate_noise(points):
-    """Noise floor (mm) from the data alone: robust spread of the 4th differences of the
-    ordered points across the contour (a smooth contour's 4th differences vanish as h^4,
-    white noise's have variance 70 sigma^2)."""
-    d4 = (np.roll(points, 2, 0) - 4 * np.roll(points, 1, 0) + 6 * points
-          - 4 * np.roll(points, -1, 0) + np.roll(points, -2, 0))
-    tangent = np.roll(points, -1, 0) - np.roll(points, 1, 0)
+def estimate_noise(points, lag_mm=NOISE_LAG_MM):
+    """Noise floor (mm) from the data alone: robust spread of 4th differences across the
+    contour, taken between points about lag_mm apart.  A smooth contour's 4th differences
+    vanish as h^4; white noise's have variance 70 sigma^2.  The lag matters for meshes:
+    a plane cut interpolates noisy vertices, so neighbouring points share their noise."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    lag_mm = min(lag_mm, seg.sum() / 100)      # small sections are all curvature
+    lag = int(np.clip(round(lag_mm / max(np.median(seg), 1e-9)), 1, max(1, len(points) // 24)))
+    d4 = (np.roll(points, 2 * lag, 0) - 4 * np.roll(points, lag, 0) + 6 * points
+          - 4 * np.roll(points, -lag, 0) + np.roll(points, -2 * lag, 0))
+    tangent = np.roll(points, -lag, 0) - np.roll(points, lag, 0)
     tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
     across = d4 - np.einsum("ij,ij->i", d4, tangent)[:, None] * tangent
-    spread = np.linalg.norm(across, axis=1) if points.shape[1] == 2 else np.linalg.norm(across, axis=1)
     # |normal component| is half-normal: median = 0.6745 * sqrt(70) * sigma
-    return float(np.median(spread) / (0.6745 * np.sqrt(70.0)))
+    return float(np.median(np.linalg.norm(across, axis=1)) / (0.6745 * np.sqrt(70.0)))
 
 
 def fit_closed_section(points, tolerance=0.05, degree=3, parametrization="chord",
-                       fairness=1e-7, max_poles=None, initial_poles=8, where="section"):
+                       fairness=1e-5, max_poles=None, initial_poles=8, where="section"):
     """Fit a periodic NURBS (weights 1) to an ordered closed polygon of points (m, 2|3)."""
     q = np.asarray(points, dtype=float)
     if q.ndim != 2 or q.shape[1] not in (2, 3):

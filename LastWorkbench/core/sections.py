@@ -28,7 +28,7 @@ class Section:
     z: float
     points: np.ndarray            # (m, 2) x, y in the plane z, ordered, closed implicitly
     gaps: int = 0                 # openings bridged by the fit (scan holes, open top)
-    method: str = "mesh"          # "mesh" | "mesh-envelope" | "cloud"
+    method: str = "mesh"          # "mesh" | "mesh-cut" (top cut closed straight) | "mesh-envelope" | "cloud"
     notes: list = field(default_factory=list)
 
 
@@ -91,7 +91,8 @@ def _chains(seg_edges, seg_pts):
 
 
 def _join_open(chains):
-    """Join open chains end to nearest end into one loop; returns points and gap count."""
+    """Join open chains end to nearest end into one loop; returns points and how many
+    of the joins crossed the top cut (see _cut_bridge)."""
     chains = sorted(chains, key=lambda c: -len(c))
     loop = [chains.pop(0)]
     while chains:
@@ -103,7 +104,29 @@ def _join_open(chains):
             loop.append(chains.pop(i_s))
         else:
             loop.append(chains.pop(i_e)[::-1])
-    return np.vstack(loop)
+    top = max(c[:, 1].max() for c in loop)
+    height = top - min(c[:, 1].min() for c in loop)
+    out, cuts = [], 0
+    for i, c in enumerate(loop):
+        out.append(c)
+        bridge = _cut_bridge(c[-1], loop[(i + 1) % len(loop)][0], top, height)
+        if bridge is not None:
+            out.append(bridge)
+            cuts += 1
+    return np.vstack(out), cuts
+
+
+def _cut_bridge(a, b, top, height):
+    """Points along the straight chord of a gap that is the scan's top cut (the leg
+    opening): both ends at the top of the section.  A smooth closed fit would otherwise
+    arch over the opening like a dome; a last is clipped flat there (its cone)."""
+    if min(a[1], b[1]) < top - 0.08 * height:
+        return None
+    length = np.linalg.norm(b - a)
+    if length < 2.0:
+        return None
+    t = np.linspace(0, 1, int(np.ceil(length / 1.0)) + 1)[1:-1]
+    return a + t[:, None] * (b - a)
 
 
 def polar_envelope(points, bins=360):
@@ -164,7 +187,8 @@ def mesh_sections(vertices, faces, spacing=2.0, where="scan"):
         if len(closed) == 1 and sum(len(c) for c in opened) < 0.05 * len(closed[0]):
             pts, gaps, method = closed[0], 0, "mesh"
         elif not closed:
-            pts, gaps, method = _join_open(opened), len(opened), "mesh"
+            pts, cuts = _join_open(opened)
+            gaps, method = len(opened) - cuts, ("mesh-cut" if cuts else "mesh")
         else:
             pts, gaps = polar_envelope(np.vstack(closed + opened))
             gaps, method = int(gaps > 0), "mesh-envelope"

@@ -16,7 +16,8 @@ def write_fit_document(scan_path, result, out_path, **fit_params):
     try:
         scan_obj = import_scan(doc, scan_path)
         units = fit_params.pop("units", None)
-        fit = make_fit(doc, scan_obj, Units=units or "auto", **fit_params)
+        fit = make_fit(doc, scan_obj, Units=units or "auto", Tolerance=fit_params.get("tolerance"),
+                       Spacing=fit_params.get("spacing"))
         apply_result(fit, result)   # fitted already: nothing to recompute
         for obj in doc.Objects:
             obj.purgeTouched()
