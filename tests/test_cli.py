@@ -137,3 +137,10 @@ def test_bad_parameters(args, fragment, tmp_path):
 def test_missing_file():
     proc = run("fit", "/nonexistent/foot.stl")
     assert proc.returncode == 2 and "/nonexistent/foot.stl" in proc.stderr and "not found" in proc.stderr
+
+
+def test_finest_spacing(tmp_path):
+    proc = run("fit", SAMPLE, "--spacing", 0.5, "--out", tmp_path / "fine.json")
+    assert proc.returncode == 0, proc.stderr
+    secs = json.loads((tmp_path / "fine.json").read_text())["sections"]
+    assert len(secs) >= 500 and np.allclose(np.diff([s["z"] for s in secs]), 0.5)

@@ -65,3 +65,17 @@ def test_fit_object_recomputes_and_survives_save(doc, freecad, tmp_path):
         assert np.abs(restored - np.array([tuple(p) for p in edges_poles])).max() < 1e-9
     finally:
         freecad.closeDocument(again.Name)
+
+
+def test_fit_of_a_points_object(doc):
+    from LastWorkbench.document.convert import points_from_array
+    from LastWorkbench.document.fit_feature import make_fit
+    from ..core.shapes import ellipsoid_cloud
+    pts = ellipsoid_cloud(80000)
+    pts[:, 1] = np.maximum(pts[:, 1], 2.0)      # a flat sole for the plantar plane
+    cloud = doc.addObject("Points::Feature", "Cloud")
+    cloud.Points = points_from_array(pts)
+    fit = make_fit(doc, cloud, Spacing=5.0, Tolerance=0.1)
+    doc.recompute()
+    assert "Invalid" not in fit.State and len(fit.Shape.Edges) >= 45
+    assert all(e.Curve.isPeriodic() for e in fit.Shape.Edges)
