@@ -2,9 +2,10 @@
 
 The paper puts foot and last on one central axis and samples both at fixed angles
 (180 of them: every 2 degrees), so that later stages compare and change radii angle by
-angle.  The paper does not say where the axis is; we use a smooth curve through the
-section centroids (a cubic in z, fitted to the foot), so it stays inside every section
-from heel to toe.  Angle 0 points down (plantar), angles grow counter-clockwise seen
+angle.  The paper does not say where the axis is; we use the curve of the section centroids,
+lightly smoothed along z: a centroid is inside every convex-ish section, including the
+small ones at the heel and toe ends where any low-order curve would leave the section
+(a cubic in z missed the heel end by 5 mm).  Angle 0 points down (plantar), angles grow counter-clockwise seen
 from +Z (x right, y up), the same way the sections run.
 """
 import numpy as np
@@ -23,15 +24,17 @@ def section_centroid(curve, count=720):
     return np.array([((x + xn) * cr).sum(), ((y + yn) * cr).sum()]) / (6 * a)
 
 
-def common_axis(z, centroids, degree=3):
-    """Polynomial coefficients (x(z), y(z)) of the smooth axis through the centroids."""
-    z = np.asarray(z, float)
-    deg = int(min(degree, max(len(z) - 1, 0)))
-    return np.polyfit(z, centroids[:, 0], deg), np.polyfit(z, centroids[:, 1], deg)
+def common_axis(z, centroids, passes=2):
+    """Axis table {z, x, y}: the centroids smoothed by a [1 2 1]/4 filter, ends kept."""
+    c = np.asarray(centroids, float)[:, :2].copy()
+    for _ in range(passes):
+        if len(c) >= 3:
+            c[1:-1] = 0.25 * c[:-2] + 0.5 * c[1:-1] + 0.25 * c[2:]
+    return {"z": np.asarray(z, float), "x": c[:, 0], "y": c[:, 1]}
 
 
 def axis_point(axis, z):
-    return np.array([np.polyval(axis[0], z), np.polyval(axis[1], z)])
+    return np.array([np.interp(z, axis["z"], axis["x"]), np.interp(z, axis["z"], axis["y"])])
 
 
 def angles(n=N_ANGLES):

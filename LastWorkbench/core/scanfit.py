@@ -41,7 +41,7 @@ class ScanFit:
     sections: list
     frame_matrix: np.ndarray          # 4x4 scan (after units) -> canonical
     unit: str
-    axis: tuple                       # polynomial coefficients of x(z), y(z)
+    axis: dict                        # common axis table: z, x, y (polar.common_axis)
     tolerance: float
     spacing: float
     degree: int
@@ -62,7 +62,7 @@ class ScanFit:
             },
             "tolerance": self.tolerance,
             "spacing": self.spacing,
-            "axis": {"x_of_z": list(self.axis[0]), "y_of_z": list(self.axis[1])},
+            "axis": {k: [float(v) for v in self.axis[k]] for k in ("z", "x", "y")},
             "notes": self.notes,
             "sections": [dict(z=s.z, **s.curve.to_dict(), n_points=s.n_points,
                               max_deviation=s.max_deviation, rms_deviation=s.rms_deviation,

@@ -60,8 +60,8 @@ class FitFeature:
         add("App::PropertyIntegerList", "PointCounts", "Result", "Scan points of each section", read_only=True)
         add("App::PropertyLength", "MaxDeviation", "Result", "Largest deviation over all sections", read_only=True)
         add("App::PropertyMatrix", "ScanToCanonical", "Result", "Scan (mm) to canonical frame", read_only=True)
-        add("App::PropertyFloatList", "AxisX", "Result", "Common axis x(z), polynomial coefficients", read_only=True)
-        add("App::PropertyFloatList", "AxisY", "Result", "Common axis y(z), polynomial coefficients", read_only=True)
+        add("App::PropertyFloatList", "AxisX", "Result", "Common axis: x at each SectionZ", read_only=True)
+        add("App::PropertyFloatList", "AxisY", "Result", "Common axis: y at each SectionZ", read_only=True)
         add("App::PropertyStringList", "Notes", "Result", "What was assumed or dropped", read_only=True)
 
     # persistence: no state beyond the properties (0.20 uses __getstate__, 0.21+ dumps)
@@ -103,8 +103,8 @@ def apply_result(obj, result):
     obj.PointCounts = [s.n_points for s in result.sections]
     obj.MaxDeviation = max(s.max_deviation for s in result.sections)
     obj.ScanToCanonical = FreeCAD.Matrix(*np.asarray(result.frame_matrix).ravel().tolist())
-    obj.AxisX = [float(c) for c in result.axis[0]]
-    obj.AxisY = [float(c) for c in result.axis[1]]
+    obj.AxisX = [float(c) for c in result.axis["x"]]
+    obj.AxisY = [float(c) for c in result.axis["y"]]
     obj.Notes = list(result.notes)
     source_placement = obj.Source.Placement if obj.Source is not None else FreeCAD.Placement()
     to_scan = FreeCAD.Placement(obj.ScanToCanonical.inverse())

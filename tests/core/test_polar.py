@@ -42,8 +42,11 @@ def test_farthest_crossing_for_a_section_not_star_shaped():
 
 def test_common_axis_follows_the_centroids():
     z = np.arange(10, 250, 10.0)
-    cents = np.c_[0.02 * z, 30 - 0.05 * z + 1e-4 * z ** 2]
+    cents = np.c_[0.02 * z, 30 - 0.05 * z + 1e-4 * z ** 2]      # smooth: the filter keeps it
     ax = polar.common_axis(z, cents)
-    assert np.allclose([polar.axis_point(ax, zz) for zz in z], cents, atol=1e-9)
+    assert np.allclose([polar.axis_point(ax, zz) for zz in z], cents, atol=0.02)   # a curved axis moves by 1e-2 mm
+    noisy = cents + np.random.default_rng(0).normal(0, 0.5, cents.shape)
+    smooth = np.array([polar.axis_point(polar.common_axis(z, noisy), zz) for zz in z])
+    assert np.abs(np.diff(smooth, 2, axis=0)).max() < np.abs(np.diff(noisy, 2, axis=0)).max() / 2
     c = ClosedNurbs(np.c_[superellipse(8), np.zeros(8)], np.linspace(0, 8, 9))
     assert np.allclose(polar.section_centroid(c)[:2], 0.0, atol=1e-9)

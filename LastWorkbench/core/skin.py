@@ -1,0 +1,108 @@
+"""V-direction smoothing and skinning (paper section 4.3).
+
+After the sections (U curves) are modified, each of the 180 angular positions gives a
+sequence of shape points along the length (V).  The paper smooths them in V, fits 180 V
+curves and uses their control vertices as the control net of the surface.  Here the V
+fit is one least-squares spline per angle on a COMMON knot vector (scipy's
+make_lsq_spline, all 180 columns at once), so the control vertices line up into a net
+without any reparametrisation; the least squares with knots every `v_knot_spacing` mm
+is the smoothing.  Around U the net is periodic and uniform (one column per angle), so
+the surface is C2 everywhere and closes on itself.
+
+The ends of the net are planar (the first and last V control rows are the end shape
+points, at one z each), so the document layer closes toe and heel with planar caps.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import make_lsq_spline
+
+from . import polar
+from .errors import LastWBError
+
+
+@dataclass
+class SkinNet:
+    poles: np.ndarray        # (nv, nu, 3): V rows (heel to toe) x U columns (angles)
+    u_knots: np.ndarray      # periodic, nu + 1 values, multiplicity 1
+    v_knots: np.ndarray      # clamped knot vector, distinct values
+    v_mults: np.ndarray
+    degree_u: int
+    degree_v: int
+    max_v_deviation: float   # largest distance of a shape point from its V curve, mm
+    z_range: tuple
+
+
+def shape_point_grid(sections, axis, n_angles=polar.N_ANGLES):
+    """(n_sections, n_angles, 3) shape points of closed sections (ClosedNurbs at their z)."""
+    grid = []
+    for curve in sections:
+        z = float(curve.poles[0, 2]) if curve.poles.shape[1] == 3 else 0.0
+        pts, _, _ = polar.shape_points(curve, polar.axis_point(axis, z), n_angles)
+        grid.append(np.c_[pts, np.full(len(pts), z)])
+    return np.array(grid)
+
+
+def v_knots_for(z, spacing, end_refine=3):
+    """Clamped cubic knots along z: every `spacing` mm, finer near the heel and toe ends
+    where the radius changes fastest along the length."""
+    z0, z1 = float(z[0]), float(z[-1])
+    length = z1 - z0
+    count = max(int(round(length / spacing)), 1)
+    inner = list(z0 + length * np.arange(1, count) / count)
+    step = length / count
+    for k in range(1, end_refine + 1):        # halve the end spans a few times
+        inner += [z0 + step / 2 ** k, z1 - step / 2 ** k]
+    return np.unique(np.array(inner))
+
+
+def skin(grid, v_knot_spacing=8.0, v_tolerance=0.1, degree_v=3, degree_u=3, max_rounds=8):
+    """Smooth the shape points along V and build the surface control net.
+
+    The V fit starts with knots every v_knot_spacing mm and inserts knots in the spans
+    where some angle's V curve is further than v_tolerance from its shape points (the
+    heel back and the toe tip, where the surface runs almost across the sections), as
+    the U fit does; elsewhere the least squares smooths."""
+    g = np.asarray(grid, dtype=float)
+    if g.ndim != 3 or g.shape[0] < degree_v + 2:
+        raise LastWBError("skin", f"need at least {degree_v + 2} sections, got {g.shape[0] if g.ndim == 3 else 0}")
+    z = g[:, 0, 2]
+    if np.any(np.diff(z) <= 0):
+        raise LastWBError("skin", "sections must be ordered heel to toe with increasing z")
+    nu = g.shape[1]
+    data = g.reshape(len(z), nu * 3)
+    inner = v_knots_for(z, v_knot_spacing, end_refine=0)
+    for _ in range(max_rounds):
+        # keep Schoenberg-Whitney: a section strictly inside every span
+        inner = _feasible_knots(inner, z, degree_v)
+        t = np.r_[[z[0]] * (degree_v + 1), inner, [z[-1]] * (degree_v + 1)]
+        spl = make_lsq_spline(z, data, t, k=degree_v)
+        fitted = spl(z).reshape(g.shape)
+        dev = np.linalg.norm(fitted - g, axis=2).max(axis=1)
+        if dev.max() <= v_tolerance:
+            break
+        spans = np.searchsorted(t, z[dev > v_tolerance], side="right") - 1
+        new = [0.5 * (t[sp] + t[sp + 1]) for sp in np.unique(spans) if t[sp + 1] - t[sp] > 1e-9]
+        grown = _feasible_knots(np.unique(np.r_[inner, new]), z, degree_v)
+        if len(grown) == len(inner):
+            break
+        inner = grown
+    poles = spl.c.reshape(-1, nu, 3)
+    u_knots = np.arange(nu + 1, dtype=float) / nu
+    v_unique, v_mults = np.unique(t, return_counts=True)
+    return SkinNet(poles, u_knots, v_unique, v_mults, degree_u, degree_v, float(dev.max()), (z[0], z[-1]))
+
+
+def _feasible_knots(inner, z, degree):
+    """Drop knots until every span of the clamped vector holds at least one section
+    (Schoenberg-Whitney for the least-squares V fit)."""
+    kept = []
+    for k in np.sort(inner):
+        if k <= z[1] or k >= z[-2]:
+            continue
+        left = kept[-1] if kept else z[0]
+        if np.any((z > left) & (z < k)):
+            kept.append(k)
+    if kept and not np.any((z > kept[-1]) & (z < z[-1])):
+        kept.pop()
+    return np.array(kept)

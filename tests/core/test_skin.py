@@ -1,0 +1,63 @@
+"""4.3: V smoothing of the shape points and the surface control net."""
+import numpy as np
+import pytest
+from scipy.interpolate import BSpline
+
+from LastWorkbench.core.errors import LastWBError
+from LastWorkbench.core.fit import fit_closed_section
+from LastWorkbench.core.polar import common_axis, section_centroid
+from LastWorkbench.core.skin import shape_point_grid, skin
+from LastWorkbench.core.bspline import ClosedNurbs
+
+from .shapes import ellipse
+
+
+def ellipsoid_sections(spacing=2.0, a=50.0, b=30.0, c=130.0):
+    curves = []
+    for z in np.arange(4.0, 2 * c - 3, spacing):
+        s = np.sqrt(1 - ((z - c) / c) ** 2)
+        r = fit_closed_section(ellipse(360, a * s, b * s), 0.005)
+        curves.append(ClosedNurbs(np.c_[r.curve.poles, np.full(len(r.curve.poles), z)], r.curve.knots))
+    return curves
+
+
+def test_net_reproduces_an_ellipsoid():
+    curves = ellipsoid_sections()
+    z = np.array([c.poles[0, 2] for c in curves])
+    axis = common_axis(z, np.array([section_centroid(c)[:2] for c in curves]))
+    grid = shape_point_grid(curves, axis)
+    net = skin(grid, v_tolerance=0.05)
+    assert net.max_v_deviation <= 0.05
+    assert net.poles.shape[1] == 180 and net.poles.shape[2] == 3
+    # the surface's V rows at the section heights lie on the ellipsoid
+    t = np.repeat(net.v_knots, net.v_mults)
+    rows = BSpline(t, net.poles.reshape(len(net.poles), -1), 3)(z).reshape(grid.shape)
+    s = np.sqrt(1 - ((z - 130) / 130) ** 2)[:, None]
+    err = np.hypot(rows[..., 0] / (50 * s), rows[..., 1] / (30 * s)) - 1
+    assert np.abs(err[5:-5]).max() < 2e-3
+    # ends are planar (one z per end row): the document layer caps them flat
+    assert np.ptp(net.poles[0, :, 2]) < 1e-9 and np.ptp(net.poles[-1, :, 2]) < 1e-9
+
+
+def test_smoothing_removes_section_to_section_noise():
+    curves = ellipsoid_sections(spacing=2.0)
+    rng = np.random.default_rng(4)
+    z = np.array([c.poles[0, 2] for c in curves])
+    axis = common_axis(z, np.zeros((len(z), 2)))
+    grid = shape_point_grid(curves, axis)
+    noisy = grid.copy()
+    noisy[:, :, :2] += rng.normal(0, 0.05, noisy[:, :, :2].shape)
+    net = skin(noisy, v_tolerance=0.3)
+    t = np.repeat(net.v_knots, net.v_mults)
+    rows = BSpline(t, net.poles.reshape(len(net.poles), -1), 3)(z).reshape(grid.shape)
+    mid = slice(10, -10)
+    assert np.sqrt(np.mean((rows[mid] - grid[mid]) ** 2)) < 0.6 * np.sqrt(np.mean((noisy[mid] - grid[mid]) ** 2))
+
+
+def test_skin_refuses_bad_grids():
+    with pytest.raises(LastWBError, match="at least"):
+        skin(np.zeros((3, 180, 3)))
+    g = np.zeros((10, 180, 3))
+    g[:, :, 2] = np.arange(10)[::-1, None]
+    with pytest.raises(LastWBError, match="increasing z"):
+        skin(g)
