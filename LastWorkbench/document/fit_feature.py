@@ -14,6 +14,7 @@ import FreeCAD
 from LastWorkbench.core.errors import LastWBError
 from LastWorkbench.core.scanfit import fit_scan
 from LastWorkbench.document.convert import scan_from_object, sections_compound
+from LastWorkbench.document.feature_base import FeatureProxy, prop, result
 
 UNITS = ["auto", "mm", "cm", "m", "in"]
 PARAMETRIZATIONS = ["chord", "centripetal"]
@@ -29,52 +30,26 @@ def _progress_indicator(total, label):
     return bar, (lambda done, n, msg="": bar.next())
 
 
-class FitFeature:
+class FitFeature(FeatureProxy):
     """Proxy of a Fit object (module and class names are stored in saved files: keep them)."""
 
-    def __init__(self, obj):
-        obj.Proxy = self
-        self.setup_properties(obj)
-
-    def setup_properties(self, obj):
-        have = set(obj.PropertiesList)
-
-        def add(kind, name, group, doc, value=None, read_only=False):
-            if name in have:
-                return
-            obj.addProperty(kind, name, group, doc)
-            if value is not None:
-                setattr(obj, name, value)
-            if read_only:
-                obj.setEditorMode(name, 1)
-
-        add("App::PropertyLink", "Source", "Fit", "Scan to fit: a Mesh, Points or Part object")
-        add("App::PropertyLength", "Tolerance", "Fit", "Max deviation of each section from the scan", 0.05)
-        add("App::PropertyLength", "Spacing", "Fit", "Distance between cross-sections along the foot", 2.0)
-        add("App::PropertyIntegerConstraint", "Degree", "Fit", "Degree of the NURBS sections", (3, 2, 5, 1))
-        add("App::PropertyEnumeration", "Units", "Fit", "Units of the scan file (auto: from the foot length)", UNITS)
-        add("App::PropertyEnumeration", "Parametrization", "Fit", "Parameters of the data points", PARAMETRIZATIONS)
-        add("App::PropertyFloatList", "SectionZ", "Result", "z of each section in the canonical frame (mm)", read_only=True)
-        add("App::PropertyIntegerList", "PoleCounts", "Result", "Poles of each section", read_only=True)
-        add("App::PropertyFloatList", "Deviations", "Result", "Max deviation of each section (mm)", read_only=True)
-        add("App::PropertyIntegerList", "PointCounts", "Result", "Scan points of each section", read_only=True)
-        add("App::PropertyLength", "MaxDeviation", "Result", "Largest deviation over all sections", read_only=True)
-        add("App::PropertyMatrix", "ScanToCanonical", "Result", "Scan (mm) to canonical frame", read_only=True)
-        add("App::PropertyFloatList", "AxisX", "Result", "Common axis: x at each SectionZ", read_only=True)
-        add("App::PropertyFloatList", "AxisY", "Result", "Common axis: y at each SectionZ", read_only=True)
-        add("App::PropertyStringList", "Notes", "Result", "What was assumed or dropped", read_only=True)
-
-    # persistence: no state beyond the properties (0.20 uses __getstate__, 0.21+ dumps)
-    def __getstate__(self):
-        return None
-
-    def __setstate__(self, state):
-        return None
-
-    dumps, loads = __getstate__, __setstate__
-
-    def onDocumentRestored(self, obj):
-        self.setup_properties(obj)      # files from older versions get new properties
+    PROPERTIES = (
+        prop("App::PropertyLink", "Source", "Fit", "Scan to fit: a Mesh, Points or Part object"),
+        prop("App::PropertyLength", "Tolerance", "Fit", "Max deviation of each section from the scan", 0.05),
+        prop("App::PropertyLength", "Spacing", "Fit", "Distance between cross-sections along the foot", 2.0),
+        prop("App::PropertyIntegerConstraint", "Degree", "Fit", "Degree of the NURBS sections", (3, 2, 5, 1)),
+        prop("App::PropertyEnumeration", "Units", "Fit", "Units of the scan file (auto: from the foot length)", UNITS),
+        prop("App::PropertyEnumeration", "Parametrization", "Fit", "Parameters of the data points", PARAMETRIZATIONS),
+        result("App::PropertyFloatList", "SectionZ", "z of each section in the canonical frame (mm)"),
+        result("App::PropertyIntegerList", "PoleCounts", "Poles of each section"),
+        result("App::PropertyFloatList", "Deviations", "Max deviation of each section (mm)"),
+        result("App::PropertyIntegerList", "PointCounts", "Scan points of each section"),
+        result("App::PropertyLength", "MaxDeviation", "Largest deviation over all sections"),
+        result("App::PropertyMatrix", "ScanToCanonical", "Scan (mm) to canonical frame"),
+        result("App::PropertyFloatList", "AxisX", "Common axis: x at each SectionZ"),
+        result("App::PropertyFloatList", "AxisY", "Common axis: y at each SectionZ"),
+        result("App::PropertyStringList", "Notes", "What was assumed or dropped"),
+    )
 
     def execute(self, obj):
         if obj.Source is None:
