@@ -35,7 +35,7 @@ class Progress:
 
 
 # Each subcommand module has register(subparsers); add new stages here, in pipeline order.
-SUBCOMMANDS = ["LastWorkbench.cli.fit"]
+SUBCOMMANDS = ["LastWorkbench.cli.fit", "LastWorkbench.cli.segment", "LastWorkbench.cli.measure"]
 
 
 def build_parser():

@@ -1,8 +1,10 @@
-"""The workbench's commands: import a foot scan, fit its cross-sections.
+"""The workbench's commands: import a foot scan, fit its cross-sections, find its
+feature planes, measure it.
 
 COMMANDS lists them in toolbar/menu order; InitGui.py builds the toolbar and the menu
 from it, so a new command is added here only.  The work itself is in plain functions
-(import_file, run_fit) that tests and macros call without any dialog.
+(import_file, run_fit, run_segment, run_measure) that tests and macros call without any
+dialog.
 """
 import os
 
@@ -44,14 +46,19 @@ def is_fit(obj):
     return type(proxy).__name__ == "FitFeature"
 
 
+def is_segmentation(obj):
+    proxy = getattr(obj, "Proxy", None)
+    return type(proxy).__name__ == "SegmentationFeature"
+
+
 def is_scan(obj, quick=False):
-    """A Mesh, Points or Part object that can be fitted (not a Fit itself).
+    """A Mesh, Points or Part object that can be fitted (not a Fit or Segmentation itself).
 
     quick skips looking into Part shapes (IsActive runs on every GUI refresh).
     """
     if obj is None or not any(obj.isDerivedFrom(t) for t in SCAN_TYPES):
         return False
-    if is_fit(obj):
+    if is_fit(obj) or is_segmentation(obj):
         return False
     if obj.isDerivedFrom("Part::Feature") and not quick:
         shape = obj.Shape
@@ -63,19 +70,49 @@ def scan_objects(doc):
     return [o for o in doc.Objects if is_scan(o)] if doc is not None else []
 
 
-def pick_source(doc, selection=()):
-    """The scan to fit: the selected one, else the only one in the document."""
+def pick_source(doc, selection=(), where="Fit", verb="fit"):
+    """The scan to work on: the selected one, else the only one in the document."""
     chosen = [o for o in selection if is_scan(o)]
     if len(chosen) == 1:
         return chosen[0]
     if len(chosen) > 1:
-        raise LastWBError("Fit", f"{len(chosen)} scans are selected; select one")
+        raise LastWBError(where, f"{len(chosen)} scans are selected; select one")
     scans = scan_objects(doc)
     if len(scans) == 1:
         return scans[0]
     if not scans:
-        raise LastWBError("Fit", "the document holds no Mesh, Points or Part scan; import one first")
-    raise LastWBError("Fit", f"the document holds {len(scans)} scans; select the one to fit")
+        raise LastWBError(where, "the document holds no Mesh, Points or Part scan; import one first")
+    raise LastWBError(where, f"the document holds {len(scans)} scans; select the one to {verb}")
+
+
+def segmentations_of(doc, scan):
+    """The Segmentation objects of `scan` in `doc`, oldest first."""
+    name = _name_of(scan)
+    return [o for o in doc.Objects
+            if is_segmentation(o) and _name_of(getattr(o, "Source", None)) == name]
+
+
+def _name_of(obj):
+    try:
+        return obj.Name if obj is not None else None
+    except Exception:       # deleted meanwhile
+        return None
+
+
+def pick_measure_source(doc, selection=()):
+    """The scan to measure: the selected scan, or the scan of a selected Segmentation,
+    else the only scan in the document."""
+    scans = []
+    for o in selection:
+        if is_segmentation(o) and getattr(o, "Source", None) is not None:
+            o = o.Source
+        if is_scan(o) and _name_of(o) not in [_name_of(s) for s in scans]:
+            scans.append(o)
+    if len(scans) > 1:
+        raise LastWBError("Measure", f"{len(scans)} scans are selected; select one")
+    if scans:
+        return scans[0]
+    return pick_source(doc, (), where="Measure", verb="measure")
 
 
 # ------------------------------------------------------------------ the work, no dialogs
@@ -141,6 +178,77 @@ def refit(fit, **params):
         raise
     doc.commitTransaction()
     return fit
+
+
+def _segment(doc, source, **params):
+    from LastWorkbench.document.segment_feature import make_segmentation
+    seg = make_segmentation(doc, source, **params)
+    doc.recompute()
+    _check_recomputed(seg)
+    return seg
+
+
+def run_segment(doc, source, **params):
+    """Add a Segmentation (feature planes O', A..I) of the scan `source` and recompute it,
+    as one undo step; returns it.  params are its properties (ToeAllowance).
+
+    `source` may also be a Segmentation: its scan is segmented again.  A segmentation
+    that fails leaves the document as it was and raises LastWBError.
+    """
+    if is_segmentation(source):
+        source = source.Source
+    doc.openTransaction("Segment foot")
+    try:
+        seg = _segment(doc, source, **params)
+    except Exception:
+        doc.abortTransaction()
+        raise
+    doc.commitTransaction()
+    return seg
+
+
+def measure_columns(doc, scan):
+    """The table's columns for `scan`: [(title, {measurement: mm})], foot first.
+
+    The foot is measured on the core's own segmentation of the scan (the canonical mesh
+    the girths are cut from); further columns (standard or custom last, allowance,
+    target) are added here when the document holds those objects.
+    """
+    from LastWorkbench.core.measure import measure_foot
+    from LastWorkbench.core.segment import segment_scan
+    from LastWorkbench.document.convert import scan_from_object
+    seg = segment_scan(scan_from_object(scan))
+    foot = measure_foot(seg.vertices, seg.faces, features=seg, where=scan.Label)
+    for note in list(seg.notes) + list(foot.notes):
+        FreeCAD.Console.PrintLog(f"Last: {scan.Label}: {note}\n")
+    return [("Foot", foot)]
+
+
+def run_measure(doc, source):
+    """Measure the foot scan `source` (or the scan of the Segmentation `source`) into a
+    Spreadsheet, as one undo step; returns the sheet.
+
+    A scan without a Segmentation gets one first, so the planes the measures are taken
+    at show in the 3D view.  Errors leave the document as it was and raise LastWBError.
+    """
+    from LastWorkbench.document.measure_sheet import make_measure_sheet
+    scan = source.Source if is_segmentation(source) else source
+    if scan is None or not is_scan(scan):
+        raise LastWBError("Measure", f"{getattr(source, 'Label', source)} is not a foot scan "
+                                     f"or its Segmentation")
+    doc.openTransaction("Measure foot")
+    try:
+        columns = measure_columns(doc, scan)
+        if not segmentations_of(doc, scan):
+            _segment(doc, scan)
+        sheet = make_measure_sheet(doc, columns)
+        sheet.Label = f"Measurements {scan.Label}"
+        doc.recompute()
+    except Exception:
+        doc.abortTransaction()
+        raise
+    doc.commitTransaction()
+    return sheet
 
 
 def _view_fit():
@@ -210,7 +318,77 @@ class FitCommand:
         FreeCADGui.Control.showDialog(TaskFit(doc, source))
 
 
-COMMANDS = ["Last_Import", "Last_Fit"]
+class SegmentCommand:
+    def GetResources(self):
+        return {
+            "Pixmap": icon("Last_Segment"),
+            "MenuText": "Find feature planes",
+            "ToolTip": "Mark the feature planes across the selected foot scan (or the only one), "
+                       "heel to toe: I heel point, H start of the heel, G heel centre, F waist, "
+                       "E 5th and D 1st metatarsal joints (the ball), C little toe, B big toe, "
+                       "A toe tip. Tells a left foot from a right one, and gives the foot length.",
+        }
+
+    def IsActive(self):
+        doc = FreeCAD.ActiveDocument
+        return doc is not None and any(is_scan(o, quick=True) for o in doc.Objects)
+
+    def Activated(self):
+        doc = FreeCAD.ActiveDocument
+        try:
+            source = pick_source(doc, FreeCADGui.Selection.getSelection(doc.Name),
+                                 where="Segment", verb="segment")
+            seg = run_segment(doc, source)
+        except LastWBError as exc:
+            report_error(exc, "Segment")
+            return
+        FreeCAD.Console.PrintMessage(
+            f"Last: {source.Label}: {seg.Side} foot, length {seg.FootLength.Value:.1f} mm, "
+            f"planes {' '.join(seg.PlaneNames)}\n")
+        _view_fit()
+
+
+class MeasureCommand:
+    def GetResources(self):
+        return {
+            "Pixmap": icon("Last_Measure"),
+            "MenuText": "Measure foot",
+            "ToolTip": "Take the foot's measures as with a size stick and a tape: foot length, "
+                       "ball (joint) girth through the 1st and 5th metatarsal joints, waist and "
+                       "instep girths, long and short heel girths, ball and heel widths, instep "
+                       "and toe heights (ISO 19409 terms), into a spreadsheet. Select the scan or "
+                       "its feature planes; the planes are found first when they are missing.",
+        }
+
+    def IsActive(self):
+        doc = FreeCAD.ActiveDocument
+        return doc is not None and any(is_scan(o, quick=True) for o in doc.Objects)
+
+    def Activated(self):
+        doc = FreeCAD.ActiveDocument
+        try:
+            source = pick_measure_source(doc, FreeCADGui.Selection.getSelection(doc.Name))
+            sheet = run_measure(doc, source)
+        except LastWBError as exc:
+            report_error(exc, "Measure")
+            return
+        summary = []
+        for row in range(2, 40):
+            label = sheet.getContents(f"A{row}")
+            if not label:
+                break
+            if label in ("Foot length", "Ball (joint) girth", "Instep girth"):
+                summary.append(f"{label.lower()} {sheet.getContents(f'B{row}')}")
+        FreeCAD.Console.PrintMessage(
+            f"Last: {source.Label}: {', '.join(summary)} mm; the whole table is in "
+            f"{sheet.Label}\n")
+        FreeCADGui.Selection.clearSelection()
+        FreeCADGui.Selection.addSelection(sheet)
+
+
+COMMANDS = ["Last_Import", "Last_Fit", "Last_Segment", "Last_Measure"]
 
 FreeCADGui.addCommand("Last_Import", ImportCommand())
 FreeCADGui.addCommand("Last_Fit", FitCommand())
+FreeCADGui.addCommand("Last_Segment", SegmentCommand())
+FreeCADGui.addCommand("Last_Measure", MeasureCommand())

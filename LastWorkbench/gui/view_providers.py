@@ -141,3 +141,210 @@ class ViewProviderFit:
 
     def loads(self, state):
         return None
+
+
+# ------------------------------------------------------------------ Segmentation
+
+SEGMENT_FACE_COLOR = (1.0, 0.55, 0.1)     # warm orange: reads on the grey scan and on white
+SEGMENT_LINE_COLOR = (0.85, 0.3, 0.0)     # the plane outlines, darker
+SEGMENT_TRANSPARENCY = 80                 # the scan shows through the planes
+SEGMENT_LINE_WIDTH = 2.0
+LABEL_COLOR = (0.55, 0.15, 0.0)           # dark burnt orange: readable on white and grey
+LABEL_FONT = "DejaVu Sans:Bold"      # fontconfig name; Coin falls back to its own font
+LABEL_SIZE = 22.0                         # pixels (SoText2 is screen-aligned bitmap text)
+LABELS_NODE_NAME = "LastWB_PlaneLabels"
+# planes closer than this along the foot (C and D are 14 mm apart on a size-40 foot) would
+# print their names into each other: the front one's label goes up a line
+LABEL_CROWDED_MM = 20.0
+LABEL_RAISE_MM = 18.0
+
+
+def _local_shape_box(obj):
+    """Bounding box of the Segmentation's planes in its own (canonical) frame, or None."""
+    try:
+        shape = obj.Shape
+    except Exception:
+        return None
+    if shape is None or shape.isNull():
+        return None
+    local = shape.copy()
+    local.Placement = FreeCAD.Placement()      # the compound as built, before the Placement
+    return local.BoundBox
+
+
+def plane_label_positions(obj):
+    """[(name, (x, y, z))]: the top corner of each plane, in the object's local frame.
+
+    Local means canonical (+Y up, +Z heel to toe): the object's Placement carries the
+    labels onto the scan together with the planes.  The corner is the planes' top edge at
+    +X; without a shape (not recomputed yet) the plane points give the height.  A label
+    that would crowd the one behind it (LABEL_CROWDED_MM) is raised by LABEL_RAISE_MM.
+    """
+    names = list(getattr(obj, "PlaneNames", []) or [])
+    zs = list(getattr(obj, "PlaneZ", []) or [])
+    n = min(len(names), len(zs))
+    if n == 0:
+        return []
+    box = _local_shape_box(obj)
+    if box is not None and box.isValid():
+        x, y = box.XMax, box.YMax
+    else:
+        pts = list(getattr(obj, "PlanePoints", []) or [])
+        if not pts:
+            return []
+        x, y = max(p.x for p in pts), max(p.y for p in pts)
+    out, last_low = [], None
+    for i in range(n):
+        z = float(zs[i])
+        raise_it = last_low is not None and abs(z - last_low) < LABEL_CROWDED_MM
+        if not raise_it:
+            last_low = z
+        out.append((names[i], (float(x), float(y) + (LABEL_RAISE_MM if raise_it else 0.0), z)))
+    return out
+
+
+def _labels_node(root):
+    if root is None:
+        return None
+    for i in range(root.getNumChildren()):
+        child = root.getChild(i)
+        if child.getName().getString() == LABELS_NODE_NAME:
+            return child
+    return None
+
+
+def label_strings(vobj):
+    """The label texts now shown by the view provider's scene graph (for tests and checks)."""
+    node = _labels_node(getattr(vobj, "RootNode", None))
+    out = []
+    if node is None or node.getNumChildren() == 0:
+        return out
+    annotation = node.getChild(0)
+    for i in range(annotation.getNumChildren()):
+        sep = annotation.getChild(i)
+        if sep.getTypeId().getName().getString() != "Separator":
+            continue
+        text = sep.getChild(1)
+        value = text.string.getValues()[0]
+        out.append((value.getString() if hasattr(value, "getString") else str(value)).strip())
+    return out
+
+
+class ViewProviderSegmentation:
+    """The feature planes O', A..I: orange see-through rectangles with their names.
+
+    The names are SoText2 labels in the object's own scene graph, after its Placement
+    transform: they are placed in the canonical frame like the planes and move with them.
+    They live in a switch that follows the object's Visibility (the planes' display mode
+    switch does not hold them).
+    """
+
+    def __init__(self, vobj):
+        vobj.Proxy = self
+        self.Object = vobj.Object
+
+    def attach(self, vobj):
+        self.Object = vobj.Object
+        self.ViewObject = vobj
+        self._label_key = None
+        # on reopen the saved colours (perhaps the user's own) are already restored
+        if not getattr(vobj.Object.Document, "Restoring", False):
+            vobj.ShapeColor = SEGMENT_FACE_COLOR
+            vobj.LineColor = SEGMENT_LINE_COLOR
+            vobj.PointColor = SEGMENT_LINE_COLOR    # the corners, not black dots
+            vobj.LineWidth = SEGMENT_LINE_WIDTH
+            vobj.Transparency = SEGMENT_TRANSPARENCY
+        self._ensure_labels_node(vobj)
+        self.rebuild_labels(vobj.Object)
+
+    # -- labels
+    def _ensure_labels_node(self, vobj):
+        root = getattr(vobj, "RootNode", None)
+        if root is None:
+            return None
+        node = _labels_node(root)
+        if node is None:
+            from pivy import coin
+            node = coin.SoSwitch()
+            node.setName(LABELS_NODE_NAME)
+            root.addChild(node)          # after the Placement transform: local coordinates
+        self._set_labels_visible(vobj, node)
+        return node
+
+    @staticmethod
+    def _set_labels_visible(vobj, node=None):
+        node = node or _labels_node(getattr(vobj, "RootNode", None))
+        if node is not None:
+            node.whichChild.setValue(0 if vobj.Visibility else -1)
+
+    def rebuild_labels(self, obj):
+        vobj = getattr(self, "ViewObject", None) or getattr(obj, "ViewObject", None)
+        if vobj is None:
+            return
+        labels = plane_label_positions(obj)
+        key = tuple((n, tuple(round(c, 6) for c in p)) for n, p in labels)
+        node = _labels_node(getattr(vobj, "RootNode", None)) or self._ensure_labels_node(vobj)
+        if node is None or (key == getattr(self, "_label_key", None) and node.getNumChildren()):
+            return
+        from pivy import coin
+        node.removeAllChildren()
+        annotation = coin.SoAnnotation()     # drawn last, over the scan and the planes
+        pick = coin.SoPickStyle()
+        pick.style.setValue(coin.SoPickStyle.UNPICKABLE)
+        color = coin.SoBaseColor()
+        color.rgb.setValue(*LABEL_COLOR)
+        font = coin.SoFont()
+        font.name.setValue(LABEL_FONT)
+        font.size.setValue(LABEL_SIZE)
+        for child in (pick, color, font):
+            annotation.addChild(child)
+        for name, (x, y, z) in labels:
+            sep = coin.SoSeparator()
+            move = coin.SoTranslation()
+            move.translation.setValue(x, y, z)
+            text = coin.SoText2()
+            text.string.setValue(name)
+            text.justification.setValue(coin.SoText2.LEFT)
+            sep.addChild(move)
+            sep.addChild(text)
+            annotation.addChild(sep)
+        node.addChild(annotation)
+        self._label_key = key
+        self._set_labels_visible(vobj, node)
+
+    # -- FreeCAD's calls
+    def getIcon(self):
+        return os.path.join(ICONS, "Last_Segment.svg")
+
+    def claimChildren(self):
+        return []       # the scan stays a top-level object, as under a Fit
+
+    def updateData(self, obj, prop):
+        if prop in ("PlaneNames", "PlaneZ", "PlanePoints", "Shape"):
+            self.rebuild_labels(obj)
+
+    def onChanged(self, vobj, prop):
+        if prop == "Visibility":
+            self._set_labels_visible(vobj)
+
+    def finishRestoring(self):
+        vobj = getattr(self, "ViewObject", None)
+        if vobj is not None:
+            self._label_key = None
+            self.rebuild_labels(vobj.Object)
+
+    def onDelete(self, vobj, subelements):
+        return True
+
+    # persistence: nothing beyond the view properties (0.20 uses __getstate__, 0.21+ dumps)
+    def __getstate__(self):
+        return None
+
+    def __setstate__(self, state):
+        return None
+
+    def dumps(self):
+        return None
+
+    def loads(self, state):
+        return None
