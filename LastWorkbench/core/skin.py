@@ -81,7 +81,8 @@ def skin(grid, v_knot_spacing=8.0, v_tolerance=0.1, degree_v=3, degree_u=3, max_
         dev = np.linalg.norm(fitted - g, axis=2).max(axis=1)
         if dev.max() <= v_tolerance:
             break
-        spans = np.searchsorted(t, z[dev > v_tolerance], side="right") - 1
+        spans = np.clip(np.searchsorted(t, z[dev > v_tolerance], side="right") - 1,
+                        degree_v, len(t) - degree_v - 2)
         new = [0.5 * (t[sp] + t[sp + 1]) for sp in np.unique(spans) if t[sp + 1] - t[sp] > 1e-9]
         grown = _feasible_knots(np.unique(np.r_[inner, new]), z, degree_v)
         if len(grown) == len(inner):

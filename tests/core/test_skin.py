@@ -61,3 +61,13 @@ def test_skin_refuses_bad_grids():
     g[:, :, 2] = np.arange(10)[::-1, None]
     with pytest.raises(LastWBError, match="increasing z"):
         skin(g)
+
+
+def test_worst_row_at_the_toe_end_gets_knots():
+    # the toe tip: the radius collapses in the last millimetres (regression: IndexError)
+    curves = ellipsoid_sections(spacing=2.0)
+    z = np.array([c.poles[0, 2] for c in curves])
+    grid = shape_point_grid(curves, common_axis(z, np.zeros((len(z), 2))))
+    grid[-1, :, :2] *= 0.3
+    net = skin(grid, v_tolerance=0.1)
+    assert net.max_v_deviation < 1.0
