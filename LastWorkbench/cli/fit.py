@@ -59,7 +59,12 @@ def cmd_demo(args):
                             out=os.path.join(out, "curves.json"),
                             fcstd=os.path.join(out, "foot_fit.FCStd"))
     cmd_fit(ns)
-    print(f"demo: results in {out}")
+    from LastWorkbench.cli.customize import cmd_customize
+    print("demo: customizing a running last for it (standard last from the database)")
+    cmd_customize(argparse.Namespace(foot=sample, shoe_type="running", last=None, last_db=None,
+                                     allowances=None, constraints=None, out=out))
+    print(f"demo: results in {out}: curves.json, foot_fit.FCStd, last.step, last.FCStd, "
+          f"report.json, report.png")
     return 0
 
 

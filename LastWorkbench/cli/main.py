@@ -35,7 +35,8 @@ class Progress:
 
 
 # Each subcommand module has register(subparsers); add new stages here, in pipeline order.
-SUBCOMMANDS = ["LastWorkbench.cli.fit", "LastWorkbench.cli.segment", "LastWorkbench.cli.measure"]
+SUBCOMMANDS = ["LastWorkbench.cli.fit", "LastWorkbench.cli.segment", "LastWorkbench.cli.measure",
+               "LastWorkbench.cli.lastdb", "LastWorkbench.cli.customize"]
 
 
 def build_parser():
