@@ -27,8 +27,10 @@ def test_step_re_reads_to_the_same_solid(customized, freecad):
     assert again.isValid() and len(again.Solids) == 1
     assert again.Volume == pytest.approx(facts["volume_mm3"], rel=1e-3)
     box = again.BoundBox
-    # as long as the standard last it came from (stick length) within 1 mm
-    assert box.ZLength == pytest.approx(result.report["last"]["stick_length"], abs=1.0)
+    # the solid is capped flat at its first and last sections, 1-3 mm inside the heel
+    # point and the toe end that the stick length measures (issue 4: close the ends)
+    stick = result.report["last"]["stick_length"]
+    assert stick - 6.0 <= box.ZLength <= stick + 0.5
 
 
 def test_fcstd_holds_native_objects(customized, freecad):
