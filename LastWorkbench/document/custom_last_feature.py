@@ -12,7 +12,7 @@ import FreeCAD
 from LastWorkbench.core.allowances import list_shoe_types
 from LastWorkbench.core.errors import LastWBError
 from LastWorkbench.document.convert import scan_from_object
-from LastWorkbench.document.feature_base import FeatureProxy, prop, result
+from LastWorkbench.document.feature_base import FeatureProxy, make_feature, prop, result
 
 
 def _shoe_types():
@@ -72,12 +72,4 @@ class CustomLastFeature(FeatureProxy):
 
 
 def make_custom_last(doc, foot, name="CustomLast", **params):
-    obj = doc.addObject("Part::FeaturePython", name)
-    CustomLastFeature(obj)
-    obj.Foot = foot
-    for key, value in params.items():
-        if value is not None:
-            setattr(obj, key, value)
-    if FreeCAD.GuiUp:
-        obj.ViewObject.Proxy = 0      # a plain Part view; the GUI issue adds its own
-    return obj
+    return make_feature(doc, CustomLastFeature, name, {"Foot": foot}, params)

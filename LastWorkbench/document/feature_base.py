@@ -41,3 +41,22 @@ def prop(kind, name, group, tip, value=None, read_only=False):
 def result(kind, name, tip):
     """A read-only output property in the Result group."""
     return (kind, name, "Result", tip, None, True)
+
+
+def make_feature(doc, proxy_class, name, links, params, view_provider=None):
+    """Add a Part::FeaturePython with its proxy, link its inputs, set its parameters and,
+    with a GUI, attach the view provider named 'module:Class'."""
+    import FreeCAD
+    obj = doc.addObject("Part::FeaturePython", name)
+    proxy_class(obj)
+    for key, value in list(links.items()) + list(params.items()):
+        if value is not None:
+            setattr(obj, key, value)
+    if FreeCAD.GuiUp:
+        if view_provider:
+            import importlib
+            module, cls = view_provider.split(":")
+            getattr(importlib.import_module(module), cls)(obj.ViewObject)
+        else:
+            obj.ViewObject.Proxy = 0
+    return obj

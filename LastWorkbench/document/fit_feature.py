@@ -14,7 +14,7 @@ import FreeCAD
 from LastWorkbench.core.errors import LastWBError
 from LastWorkbench.core.scanfit import fit_scan
 from LastWorkbench.document.convert import scan_from_object, sections_compound
-from LastWorkbench.document.feature_base import FeatureProxy, prop, result
+from LastWorkbench.document.feature_base import FeatureProxy, make_feature, prop, result
 
 UNITS = ["auto", "mm", "cm", "m", "in"]
 PARAMETRIZATIONS = ["chord", "centripetal"]
@@ -88,13 +88,5 @@ def apply_result(obj, result):
 
 def make_fit(doc, source, name="Fit", **params):
     """Add a Fit object for `source`; params set Tolerance, Spacing, Degree, Units..."""
-    obj = doc.addObject("Part::FeaturePython", name)
-    FitFeature(obj)
-    obj.Source = source
-    for key, value in params.items():
-        if value is not None:
-            setattr(obj, key, value)
-    if FreeCAD.GuiUp:
-        from LastWorkbench.gui.view_providers import ViewProviderFit
-        ViewProviderFit(obj.ViewObject)
-    return obj
+    return make_feature(doc, FitFeature, name, {"Source": source}, params,
+                        "LastWorkbench.gui.view_providers:ViewProviderFit")

@@ -13,7 +13,7 @@ import Part
 from LastWorkbench.core.errors import LastWBError
 from LastWorkbench.core.segment import PLANE_ORDER, segment_scan
 from LastWorkbench.document.convert import scan_from_object
-from LastWorkbench.document.feature_base import FeatureProxy, prop, result
+from LastWorkbench.document.feature_base import FeatureProxy, make_feature, prop, result
 
 
 class SegmentationFeature(FeatureProxy):
@@ -76,13 +76,5 @@ def apply_segmentation(obj, seg):
 
 
 def make_segmentation(doc, source, name="Segmentation", **params):
-    obj = doc.addObject("Part::FeaturePython", name)
-    SegmentationFeature(obj)
-    obj.Source = source
-    for key, value in params.items():
-        if value is not None:
-            setattr(obj, key, value)
-    if FreeCAD.GuiUp:
-        from LastWorkbench.gui.view_providers import ViewProviderSegmentation
-        ViewProviderSegmentation(obj.ViewObject)
-    return obj
+    return make_feature(doc, SegmentationFeature, name, {"Source": source}, params,
+                        "LastWorkbench.gui.view_providers:ViewProviderSegmentation")

@@ -289,7 +289,15 @@ class ImportCommand:
         _view_fit()
 
 
-class FitCommand:
+class NeedsScan:
+    """Commands that work on a scan are active only when the document holds one."""
+
+    def IsActive(self):
+        doc = FreeCAD.ActiveDocument
+        return doc is not None and any(is_scan(o, quick=True) for o in doc.Objects)
+
+
+class FitCommand(NeedsScan):
     def GetResources(self):
         return {
             "Pixmap": icon("Last_Fit"),
@@ -299,10 +307,6 @@ class FitCommand:
                        "a last is built from. Double-click the Fit later to change spacing or "
                        "tolerance.",
         }
-
-    def IsActive(self):
-        doc = FreeCAD.ActiveDocument
-        return doc is not None and any(is_scan(o, quick=True) for o in doc.Objects)
 
     def Activated(self):
         doc = FreeCAD.ActiveDocument
@@ -318,7 +322,7 @@ class FitCommand:
         FreeCADGui.Control.showDialog(TaskFit(doc, source))
 
 
-class SegmentCommand:
+class SegmentCommand(NeedsScan):
     def GetResources(self):
         return {
             "Pixmap": icon("Last_Segment"),
@@ -328,10 +332,6 @@ class SegmentCommand:
                        "E 5th and D 1st metatarsal joints (the ball), C little toe, B big toe, "
                        "A toe tip. Tells a left foot from a right one, and gives the foot length.",
         }
-
-    def IsActive(self):
-        doc = FreeCAD.ActiveDocument
-        return doc is not None and any(is_scan(o, quick=True) for o in doc.Objects)
 
     def Activated(self):
         doc = FreeCAD.ActiveDocument
@@ -348,7 +348,7 @@ class SegmentCommand:
         _view_fit()
 
 
-class MeasureCommand:
+class MeasureCommand(NeedsScan):
     def GetResources(self):
         return {
             "Pixmap": icon("Last_Measure"),
@@ -359,10 +359,6 @@ class MeasureCommand:
                        "and toe heights (ISO 19409 terms), into a spreadsheet. Select the scan or "
                        "its feature planes; the planes are found first when they are missing.",
         }
-
-    def IsActive(self):
-        doc = FreeCAD.ActiveDocument
-        return doc is not None and any(is_scan(o, quick=True) for o in doc.Objects)
 
     def Activated(self):
         doc = FreeCAD.ActiveDocument
