@@ -67,7 +67,19 @@ def _other_fits_of(scan, fit):
             and type(getattr(o, "Proxy", None)).__name__ == "FitFeature"]
 
 
-class ViewProviderFit:
+class StatelessViewProvider:
+    """Nothing to save beyond the view properties (0.20 calls __getstate__, 0.21+ dumps)."""
+
+    def __getstate__(self):
+        return None
+
+    def __setstate__(self, state):
+        return None
+
+    dumps, loads = __getstate__, __setstate__
+
+
+class ViewProviderFit(StatelessViewProvider):
     """The Fit's sections as blue rings over the scan they were cut from."""
 
     def __init__(self, vobj):
@@ -129,18 +141,6 @@ class ViewProviderFit:
             set_scan_offset(scan, on=False)
         return True     # deleting the Fit leaves the scan itself alone
 
-    # persistence: nothing beyond the view properties (0.20 uses __getstate__, 0.21+ dumps)
-    def __getstate__(self):
-        return None
-
-    def __setstate__(self, state):
-        return None
-
-    def dumps(self):
-        return None
-
-    def loads(self, state):
-        return None
 
 
 # ------------------------------------------------------------------ Segmentation
@@ -230,7 +230,7 @@ def label_strings(vobj):
     return out
 
 
-class ViewProviderSegmentation:
+class ViewProviderSegmentation(StatelessViewProvider):
     """The feature planes O', A..I: orange see-through rectangles with their names.
 
     The names are SoText2 labels in the object's own scene graph, after its Placement
@@ -336,15 +336,3 @@ class ViewProviderSegmentation:
     def onDelete(self, vobj, subelements):
         return True
 
-    # persistence: nothing beyond the view properties (0.20 uses __getstate__, 0.21+ dumps)
-    def __getstate__(self):
-        return None
-
-    def __setstate__(self, state):
-        return None
-
-    def dumps(self):
-        return None
-
-    def loads(self, state):
-        return None
