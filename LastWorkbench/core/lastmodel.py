@@ -53,9 +53,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-from .bspline import ClosedNurbs
+from .bspline import ClosedNurbs, PeriodicBasis
 from .errors import InputError
-from .fit import fit_closed_section
+from .fit import _solve as _fit_solve, fit_closed_section
 
 GIRTHS = ("ball", "waist", "instep", "long_heel", "short_heel")
 N_QUADRANT = 160          # dense samples per superellipse quadrant
@@ -66,6 +66,10 @@ SKIN_DZ = 1.0             # mm between rings of the skin
 LOWER_EXPONENT = 2.6      # superellipse exponent of the walls below the widest points
 WAIST_SAG = 0.3           # mm of top-line sag per unit of the waist control
 WAIST_PINCH = 0.008       # fraction of the medial half width pulled in per unit of the waist control
+FIT_FAIRNESS = 1e-7       # core/fit.py's default bending-energy weight
+SPIKE_MARGIN = 0.05       # mm: a stored curve may stray this much beyond the tolerance
+#                           from the data polygon (its chords), no more
+MIN_KNOT_GAP = 1e-3       # mm of chord parameter: closer knots are merged before storing
 TUNE_TOL = 0.02           # mm: the construction meets every target this closely
 
 
@@ -488,6 +492,60 @@ def _end_points(prof, side="right"):
 
 
 # ----------------------------------------------------------------------- the skin
+
+def _deviation(curve, q):
+    """(points -> curve, curve -> data polygon) distances, mm: the second catches a
+    spike between the data points, which the first cannot see."""
+    from scipy.spatial import cKDTree
+    dense = curve.sample(max(4000, 20 * len(q)))
+    poly = _resample_closed(q, spacing=0.05)
+    return float(cKDTree(dense).query(q)[0].max()), float(cKDTree(poly).query(dense)[0].max())
+
+
+def _resolve(knots, degree, u, q):
+    basis = PeriodicBasis(knots, degree)
+    return ClosedNurbs(_fit_solve(basis, u, q, FIT_FAIRNESS), knots, degree)   # the fit's own solve
+
+
+def _storable(r, q, tolerance, digits):
+    """The fit r with knots that survive rounding to `digits` (spread MIN_KNOT_GAP apart
+    and the poles solved again on the same spans if needed), its deviation from the
+    points, and whether it is clean (no knot too close, no spike off the data)."""
+    t = np.round(r.curve.knots, digits)
+    curve = r.curve
+    if not np.all(np.diff(t) >= MIN_KNOT_GAP):
+        for i in range(1, len(t) - 1):
+            t[i] = max(t[i], t[i - 1] + MIN_KNOT_GAP)
+        for i in range(len(t) - 2, 0, -1):
+            t[i] = min(t[i], t[i + 1] - MIN_KNOT_GAP)
+        t = np.round(t, digits)
+        if not np.all(np.diff(t) >= MIN_KNOT_GAP - 1e-9):
+            return curve, np.inf, False
+        curve = _resolve(t, r.curve.degree, r.params, q)
+    d, back = _deviation(curve, q)
+    return curve, d, d <= 1.05 * tolerance and back <= tolerance + SPIKE_MARGIN
+
+
+def fit_storable_section(points, tolerance, where="section", digits=4):
+    """fit_closed_section, checked for what storing needs: knots that survive rounding
+    to `digits` (two knots closer than that would round into one and make an invalid
+    periodic knot vector) and no spike between the data points (the fit checks its
+    deviation at the points only).  If a fit fails either, the same polygon is fitted
+    again from other point spacings (a fixed sequence: deterministic).  Returns the
+    curve (2D poles) and its max deviation from the points (mm)."""
+    q = np.asarray(points, float)
+    best = None
+    for spacing in (None, 0.35, 0.45, 0.3, 0.5):
+        data = q if spacing is None else _resample_closed(q, spacing=spacing)
+        r = fit_closed_section(data, tolerance, where=where)
+        curve, d, clean = _storable(r, data, tolerance, digits)
+        if clean:
+            return curve, d
+        if best is None or d < best[1]:
+            best = (curve, d)
+    raise InputError(where, f"no fit within {tolerance:g} mm that survives rounding to 1e-{digits} mm "
+                            f"without a spike (best {best[1]:.3f} mm)")
+
 
 def _section_z(z_end, spacing):
     """Planes at whole multiples of the spacing strictly inside (0, z_end)."""
@@ -943,10 +1001,9 @@ def construct_last(foot, shoe_type, grading, size=None, width=None, side="right"
     dense = _sections(prof, zs, spacing=FIT_SPACING, side=side)
     secs, dev = [], 0.0
     for z, pts in zip(zs, dense):
-        fr_ = fit_closed_section(pts, tolerance, where=f"{where}: section z={z:.1f} mm")
-        dev = max(dev, fr_.max_deviation)
-        poles = np.c_[fr_.curve.poles, np.full(len(fr_.curve.poles), z)]
-        secs.append(ClosedNurbs(poles, fr_.curve.knots, fr_.curve.degree))
+        curve, d = fit_storable_section(pts, tolerance, where=f"{where}: section z={z:.1f} mm")
+        dev = max(dev, d)
+        secs.append(ClosedNurbs(np.c_[curve.poles, np.full(len(curve.poles), z)], curve.knots, curve.degree))
     t2 = time.perf_counter()
     heel, toe = _end_points(prof, side)
     md = {
