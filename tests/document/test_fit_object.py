@@ -8,15 +8,6 @@ from LastWorkbench.core.fit import fit_closed_section
 from ..core.shapes import ellipsoid_mesh, superellipse
 
 
-@pytest.fixture
-def doc(freecad):
-    d = freecad.newDocument("TestFit")
-    name = d.Name
-    yield d
-    if name in freecad.listDocuments():
-        freecad.closeDocument(name)
-
-
 def test_part_curve_equals_core_curve(freecad):
     from LastWorkbench.document.convert import curve_to_part, part_to_curve
     rng = np.random.default_rng(5)

@@ -6,15 +6,6 @@ import pytest
 from ..conftest import SAMPLES
 
 
-@pytest.fixture
-def doc(freecad):
-    d = freecad.newDocument("TestSegment")
-    name = d.Name
-    yield d
-    if name in freecad.listDocuments():
-        freecad.closeDocument(name)
-
-
 def test_segmentation_object_planes_and_reopen(doc, freecad, tmp_path):
     from LastWorkbench.document.scan_import import import_scan
     from LastWorkbench.document.segment_feature import make_segmentation
