@@ -35,8 +35,9 @@ class Progress:
 
 
 # Each subcommand module has register(subparsers); add new stages here, in pipeline order.
-SUBCOMMANDS = ["LastWorkbench.cli.fit", "LastWorkbench.cli.segment", "LastWorkbench.cli.measure",
-               "LastWorkbench.cli.lastdb", "LastWorkbench.cli.customize"]
+SUBCOMMANDS = ["LastWorkbench.cli.scan", "LastWorkbench.cli.calibrate", "LastWorkbench.cli.fit",
+               "LastWorkbench.cli.segment", "LastWorkbench.cli.measure", "LastWorkbench.cli.lastdb",
+               "LastWorkbench.cli.customize"]
 
 
 def build_parser():

@@ -1,0 +1,116 @@
+"""Stripe centres: sub-pixel accuracy on synthetic stripes of known centre, and rejection."""
+import numpy as np
+import pytest
+
+from LastWorkbench.core.scanning.stripe import StripeParams, extract, laser_difference
+
+H, W = 480, 640
+
+
+def stripe_frames(centre_fn, sigma=1.5, peak=150.0, noise=2.0, seed=0, extra=None):
+    rng = np.random.default_rng(seed)
+    u = np.arange(W)
+    v = np.arange(H)[:, None]
+    c, slope = centre_fn(u)
+    dist = (v - c) / np.sqrt(1 + slope ** 2)          # perpendicular distance to the line
+    img = peak * np.exp(-0.5 * (dist / sigma) ** 2)
+    amb = 30 + 10 * np.sin(u / 50.0)[None, :] * np.ones((H, 1))
+    on = amb + img + (extra if extra is not None else 0) + noise * rng.standard_normal((H, W))
+    off = amb + noise * rng.standard_normal((H, W))
+    q = lambda x: np.clip(np.rint(x), 0, 255).astype(np.uint8)   # noqa: E731
+    return q(on), q(off)
+
+
+@pytest.mark.parametrize("method", ["centroid", "steger"])
+@pytest.mark.parametrize("slope,sigma", [(0.0, 1.0), (0.0, 1.5), (0.25, 1.5), (-0.6, 1.2)])
+def test_subpixel_accuracy(method, slope, sigma):
+    a = 240.37
+    on, off = stripe_frames(lambda u: (a + slope * (u - 320), slope), sigma, seed=int(10 * sigma))
+    s = extract(laser_difference(on, off), on, StripeParams(method=method))
+    assert len(s.uv) > 0.7 * W
+    u, v = s.uv.T
+    err = (v - (a + slope * (u - 320))) / np.sqrt(1 + slope ** 2)
+    assert np.abs(err.mean()) < 0.03
+    assert np.sqrt(np.mean(err ** 2)) < 0.1
+    assert np.abs(err).max() < 0.25
+
+
+def test_curved_stripe_subpixel():
+    on, off = stripe_frames(lambda u: (200 + 80 * np.sin(u / 150.0), 80 / 150.0 * np.cos(u / 150.0)))
+    s = extract(laser_difference(on, off), on, StripeParams(method="steger"))
+    u, v = s.uv.T
+    # distance to the curve along the normal ~ vertical offset * cos(slope)
+    slope = 80 / 150.0 * np.cos(u / 150.0)
+    err = (v - (200 + 80 * np.sin(u / 150.0))) / np.sqrt(1 + slope ** 2)
+    assert np.sqrt(np.mean(err ** 2)) < 0.1
+
+
+def test_saturated_columns_rejected():
+    on, off = stripe_frames(lambda u: (240.0 + 0 * u, 0.0), peak=150)
+    on[236:245, 100:160] = 255                       # a glint: clipped, flat-topped profile
+    s = extract(laser_difference(on, off), on, StripeParams())
+    assert s.rejected["saturated"] >= 50
+    assert not np.isin(np.arange(100, 160), s.columns).any()
+
+
+def test_reflection_rejected_or_ignored():
+    v = np.arange(H)[:, None]
+    refl = np.zeros((H, W))
+    refl[:, 300:400] = 120 * np.exp(-0.5 * ((v - 300) / 1.5) ** 2)   # strong second stripe
+    weak = np.zeros((H, W))
+    weak[:, 50:150] = 40 * np.exp(-0.5 * ((v - 300) / 1.5) ** 2)     # a faint reflection
+    on, off = stripe_frames(lambda u: (240.0 + 0 * u, 0.0), extra=refl + weak)
+    s = extract(laser_difference(on, off), on, StripeParams())
+    assert s.rejected["ambiguous"] >= 90                 # comparable peaks: no guess
+    assert not np.isin(np.arange(305, 395), s.columns).any()
+    faint = np.isin(s.columns, np.arange(60, 140))
+    assert faint.sum() > 60 and np.abs(s.uv[faint, 1] - 240).max() < 0.3   # main stripe wins
+
+
+def test_stray_light_blob_is_not_a_stripe():
+    yy, xx = np.mgrid[:H, :W]
+    blob = 90 * np.exp(-((xx - 500) ** 2 + (yy - 100) ** 2) / (2 * 25.0 ** 2))
+    on, off = stripe_frames(lambda u: (400.0 + 0 * u, 0.0), peak=0.0, extra=blob)
+    s = extract(laser_difference(on, off), on, StripeParams())
+    assert len(s.uv) == 0
+    assert s.rejected["ambiguous"] + s.rejected["width"] >= 50     # too wide to be the laser
+
+
+def test_stray_light_under_stripe_does_not_bias():
+    yy, xx = np.mgrid[:H, :W]
+    blob = 60 * np.exp(-((xx - 320) ** 2 + (yy - 250) ** 2) / (2 * 25.0 ** 2))
+    on, off = stripe_frames(lambda u: (240.0 + 0 * u, 0.0), extra=blob)
+    s = extract(laser_difference(on, off), on, StripeParams(method="centroid"))
+    near = np.abs(s.columns - 320) < 30
+    assert near.sum() > 40
+    assert np.abs(s.uv[near, 1] - 240).max() < 0.15
+
+
+@pytest.mark.parametrize("row", [0, 1, 3, H - 4, H - 2, H - 1])
+@pytest.mark.parametrize("method", ["centroid", "steger"])
+def test_stripe_at_the_image_edge_never_indexes_outside(row, method):
+    on, off = stripe_frames(lambda u: (row + 0.0 * u, 0.0))
+    s = extract(laser_difference(on, off), on, StripeParams(method=method))   # no IndexError
+    assert s.rejected["border"] > 0 or len(s.uv) == 0 or np.all(np.abs(s.uv[:, 1] - row) < 3)
+    assert np.all((s.uv >= 0) & (s.uv <= [W - 1, H - 1]))
+
+
+def test_cut_stripe_ends_are_trimmed():
+    on, off = stripe_frames(lambda u: (240.0 + 0 * u, 0.0))
+    on[:, 300:] = off[:, 300:]                      # the stripe ends (an occluding edge)
+    s = extract(laser_difference(on, off), on, StripeParams())
+    assert s.columns.max() <= 300 - StripeParams().end_trim_px
+
+
+def test_dark_frame_gives_nothing():
+    z = np.zeros((H, W), np.uint8)
+    s = extract(laser_difference(z, z), z, StripeParams(method="steger"))
+    assert len(s.uv) == 0
+
+
+def test_colour_frames_use_the_red_channel():
+    on, off = stripe_frames(lambda u: (240.3 + 0 * u, 0.0))
+    on3 = np.dstack([off, off, on])                 # BGR: the laser only in red
+    off3 = np.dstack([off, off, off])
+    s = extract(laser_difference(on3, off3, "red"), on3[:, :, 2], StripeParams())
+    assert len(s.uv) > 500 and abs(np.median(s.uv[:, 1]) - 240.3) < 0.05
