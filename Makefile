@@ -9,7 +9,7 @@ PY := $(VENV)/bin/python
 # Debian packages: FreeCAD and the python3 stack for /usr/bin/python3 (FreeCAD's interpreter).
 APT_PACKAGES := freecad python3-numpy python3-scipy python3-opencv python3-serial \
 	python3-pytest python3-matplotlib python3-hypothesis python3-venv xvfb xauth \
-	python3-dask python3-distributed linuxcnc-uspace
+	python3-dask python3-distributed linuxcnc-uspace python3-threadpoolctl
 # FreeCAD's user Mod folder: 0.20/0.21 use the unversioned one; 1.x reads a versioned one.
 MOD_DIRS := $(HOME)/.local/share/FreeCAD/Mod
 DEMO_OUT := $(ROOT)/build/demo

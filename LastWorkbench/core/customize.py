@@ -6,14 +6,19 @@
      database builds its lasts (seconds); mirrored to the foot's side.
   3. Targets: foot + the shoe type's allowances (FIELD.md length rule, girth and ball
      width allowances; the heel width keeps the standard's own heel-width allowance),
-     with core/measure.py's names and definitions.
+     with core/measure.py's names and definitions.  The custom last is measured through
+     the foot's own joints (measure.ball_points_at), as a last made for this foot.
+     The toe extension is set so that 4.1's z map gives the target last-bottom length
+     (_length_setup); the instep height anchor is the foot's as it stands in the last
+     (lifted with the heel).
   4. Global scaling (4.1, global_scaling.py) and local modification (4.2) in a loop: the
      custom last is measured on its mesh with core/measure.py and the anchored changes
-     are corrected (damped) until every targeted measurement is within TARGET_TOL, or
-     PATIENCE rounds bring nothing; the best round is kept.  The rounds change control
-     points only; the kept round is redone with points AND weights (paper 4.2) and
-     measured again on a finer mesh, so the report's 'last' values are measured on the
-     delivered last, not assumed.
+     are corrected (_Corrector: a secant step per anchor; the heel's three together by
+     Broyden) until every targeted measurement is within TARGET_TOL, or PATIENCE rounds
+     bring nothing; the best round is kept.  The rounds change control points only; the
+     kept round is redone with points AND weights (paper 4.2) and measured again
+     (corrected again while a target misses by FINAL_TOL), so the report's 'last'
+     values are measured on the delivered sections, not assumed.
   5. 4.2 room: the foot posed in the last (its sections lifted so their bottoms follow
      the last's bottom, i.e. the heel raised by the heel height and the toes by the toe
      spring; moved in x by one rigid shift putting its footprint midline on the last's,
@@ -23,9 +28,13 @@
      ball girth allowance does not squeeze; regions listed in min_clearance).  There,
      radial point constraints at the local maxima of the violation, spaced by the blend
      length, go to local_modification.modify_section; the bottom (insole, heel height,
-     toe spring) is held by zero constraints.  A designer's own constraints (z, angle or
-     point, displacement) replace the computed ones on their sections.
-  6. 4.3: shape points of the modified sections -> skin.skin -> SkinNet.
+     toe spring) is held by zero constraints, and no room is asked within
+     BOTTOM_SECTOR_DEG of straight down.  In the ball band the change keeps each
+     section's perimeter (girth_kept): a bunion's room is taken back from the rest of
+     the section, so the ball girth stays on target.  A designer's own constraints (z,
+     angle or point, displacement) replace the computed ones on their sections.
+  6. 4.3: shape points of the modified sections -> skin.skin -> SkinNet, closed on the
+     heel point and the toe tip (skin.close_ends).
 
 Clearance is foot-to-last distance, positive = room: along each shape point's ray in its
 section (radial, as 4.2 displaces), and where no foot section is on the ray (the toe
@@ -46,7 +55,7 @@ from .bspline import ClosedNurbs
 from .errors import InputError, LastWBError
 from .global_scaling import (INSTEP, FootSections, anchor_deltas, default_anchors,
                              global_scaling, prepare_scaling)
-from .lastmodel import StandardLast, _resample_closed, skin as ring_skin
+from .lastmodel import StandardLast, skin as ring_skin
 from .local_modification import Modification, PointConstraint, modify_section
 from .skin import shape_point_grid, skin
 
@@ -56,6 +65,8 @@ FINAL_ROUNDS = 2          # rounds with weights after the loop, while a target m
 FINAL_TOL = 0.5           # mm
 PATIENCE = 2              # rounds without improvement before the best one is taken
 DAMPING = 0.7
+GAIN_MIN, GAIN_MAX = 0.3, 1.5   # mm of measurement per mm of anchor change (_Corrector)
+GROUP_GAIN0 = 0.3         # the heel group's first guess: 4.1 moves a heel measure by 0.2-0.5 mm per mm
 MAX_STEP = 6.0            # mm an anchored change may move in one round
 BLEND_LENGTH = 12.0       # mm of girth over which a 4.2 change fades (local_modification)
 MAX_CONSTRAINTS = 6       # per section and pass
@@ -63,7 +74,8 @@ SPACING = 2.0             # constraints at least this many blend lengths apart
 # shape-point angles held fixed, with their tangents: the bottom sector (the insole, the
 # heel height and the toe spring stay; 4.2 makes room in the upper only)
 BOTTOM_HOLD_DEG = (-90.0, -130.0, -50.0)
-PASSES = 2                # 4.2 passes: the change, then a touch-up between its constraints
+BOTTOM_SECTOR_DEG = 60.0  # around straight down: no room asked there (required_clearance)
+PASSES = 3                # 4.2 passes: the change, then touch-ups between its constraints
 WEIGHT_ITERATIONS = 1     # local_modification's weight descent steps (each lowers the energy)
 JOINT_TOL = 2.0           # mm a MTP joint may press into a zero-allowance ball (project choice:
                           # the reference sample foot presses <= 1.9 mm into its own standard last there)
@@ -71,8 +83,9 @@ VIOLATION_TOL = 0.2       # mm: smaller violations are left alone
 MARGIN = 0.1              # mm added to each displacement so the foot clears, not touches
 TOP_GAP = 1.0             # mm under the last's top where the foot is taken as cut (the leg)
 TOE_TIP_GAP = 3.0         # mm behind the toe tip where sectional room stops being asked
-MEASURE_RING = 128        # points per ring of the measuring mesh
-MEASURE_DZ = 2.0          # mm between its rings
+MEASURE_RING = 180        # points per ring of the measuring mesh (the shape points' angles)
+MEASURE_DZ = 1.0          # mm between its rings (the rounds and the report alike: the
+                          # heel girths and the bottom length move by 0.3-0.8 mm from 2 to 1)
 REPORT_KEYS = ("foot_length", "stick_length", "last_bottom_length", "ball_girth", "ball_width",
                "waist_girth", "instep_girth", "long_heel_girth", "short_heel_girth", "heel_width",
                "instep_height", "toe_height", "toe_spring", "heel_height")
@@ -174,15 +187,32 @@ def standard_last_for(foot, st, last=None, last_db=None):
 
 # ----------------------------------------------------------------------- measuring
 
-def _ring_mesh(sections, heel, toe, n_around=MEASURE_RING, dz=MEASURE_DZ):
-    """Watertight mesh of a section stack, closed on the heel point and the toe tip."""
-    z = np.array([float(s.poles[0, 2]) for s in sections])
-    rings = []
-    for s in sections:
-        p = s.sample(4 * n_around)[:, :2]
-        rings.append(_resample_closed(p, count=n_around))
-    v, f, _, _ = ring_skin(z, np.array(rings), heel, toe, dz)
+def _ring_mesh(sections, heel, toe, n_around=MEASURE_RING, dz=MEASURE_DZ, grid=None):
+    """Watertight mesh of a section stack, closed on the heel point and the toe tip.
+
+    The rings are the sections' shape points at fixed angles about the common axis (as
+    4.3 skins them), so ring point i of one section runs to ring point i of the next at
+    the same angle: rings resampled by arc length from each seam twisted between
+    sections wherever 4.2 had lengthened one stretch of a girth, and the mesh rippled."""
+    if grid is None:
+        grid = shape_point_grid(sections, _axis(sections), n_around)
+    z = grid[:, 0, 2]
+    v, f, _, _ = ring_skin(z, grid[..., :2], heel, toe, dz)
     return v, f
+
+
+def grid_after_room(sections, scaled, grid0, axis0):
+    """The shape points of the modified sections about the scaled last's axis, reusing
+    grid0's rows for the sections 4.2 left alone (most of them)."""
+    rows = []
+    for s, s0, g in zip(sections, scaled, grid0):
+        if s is s0:
+            rows.append(g)
+        else:
+            z = float(s.poles[0, 2])
+            pts, _, _ = polar.shape_points(s, polar.axis_point(axis0, z))
+            rows.append(np.c_[pts, np.full(len(pts), z)])
+    return np.array(rows)
 
 
 def _ends(sections, std_last, scaling):
@@ -200,15 +230,29 @@ def _ends(sections, std_last, scaling):
     return out
 
 
-def measure_custom(sections, heel, toe, side, foot_length, quick_ball=None, fine=False):
-    """core.measure.measure_last on the custom last's mesh."""
-    from .measure import measure_last
-    n, dz = (180, 1.0) if fine else (MEASURE_RING, MEASURE_DZ)
-    v, f = _ring_mesh(sections, heel, toe, n, dz)
-    known = {"side": side, "foot_length": foot_length}
-    if quick_ball is not None:
-        known["ball_points"] = quick_ball
+def measure_custom(sections, heel, toe, side, foot_length, ball_z=None, bottom=True, grid=None):
+    """core.measure.measure_last on the custom last's mesh; ball_z: the foot's joint
+    planes (zD, zE), through which a last made for this foot is measured
+    (measure.ball_points_at)."""
+    from .measure import ball_points_at, measure_last
+    v, f = _ring_mesh(sections, heel, toe, MEASURE_RING, MEASURE_DZ, grid)
+    known = {"side": side, "foot_length": foot_length, "bottom": bottom}
+    if ball_z is not None:
+        known["ball_points"] = ball_points_at(v, f, ball_z[0], ball_z[1], side)
     return measure_last(v, f, **known), (v, f)
+
+
+def measure_standard(std, side, foot_length):
+    """The standard last's measurements, through its own ball points when it records them
+    (the database's lasts do: its maker placed them for the graded foot)."""
+    from .lastmodel import last_mesh
+    from .measure import measure_last
+    v, f = last_mesh(std)
+    lm = std.metadata.get("landmarks") or {}
+    known = {"side": side, "foot_length": foot_length}
+    if "medial_ball" in lm and "lateral_ball" in lm:
+        known["ball_points"] = (np.asarray(lm["medial_ball"], float), np.asarray(lm["lateral_ball"], float))
+    return measure_last(v, f, **known)
 
 
 # ----------------------------------------------------------------------- the posed foot
@@ -296,7 +340,8 @@ def required_clearance(z, foot_z, st):
 
     toe box  (in front of D, up to TOE_TIP_GAP behind the toe tip, whose room is the toe
              allowance along the length): min_clearance.toe_box, over the upper (not
-             under the toes, which stand on the bottom);
+             under the toes, which stand on the bottom: BOTTOM_SECTOR_DEG around straight
+             down);
     ball     (E to D, widened by half a blend length in front): min_clearance.ball if
              given; else, where the ball girth allowance does not squeeze (>= 0), the MTP
              joints (within 30 deg of the horizontal, each side) may press in by at most
@@ -305,7 +350,10 @@ def required_clearance(z, foot_z, st):
     heel     (behind G): min_clearance.heel if given."""
     mc, ga = st.min_clearance, st.girth_allowance
     th = np.degrees(polar.angles())
-    down = np.abs(((th + 90.0) + 180.0) % 360.0 - 180.0) < 45.0
+    # the bottom and its lower corners (within BOTTOM_SECTOR_DEG of straight down): the toes
+    # stand on the insole there, and room made radially at the corners sank the feather
+    # edge 3 mm below the bottom
+    down = np.abs(((th + 90.0) + 180.0) % 360.0 - 180.0) < BOTTOM_SECTOR_DEG
     side = (np.abs(th) < 30.0) | (np.abs(np.abs(th) - 180.0) < 30.0)
     req = np.full((len(z), len(th)), np.nan)
     toe = (z > foot_z["D"]) & (z <= foot_z["A"] - TOE_TIP_GAP)
@@ -324,6 +372,17 @@ def required_clearance(z, foot_z, st):
     if "heel" in mc:
         req[np.ix_(heel, ~down)] = np.fmax(req[np.ix_(heel, ~down)], mc["heel"])
     return req
+
+
+def girth_kept(z, foot_z, st):
+    """Sections whose 4.2 change keeps their perimeter: the ball band (half a blend length
+    behind E to D) when the ball girth is a target the joints' room must not spoil (no
+    min_clearance.ball asked).  There a bunion's room is taken back from the rest of the
+    section, so the tape keeps the target 4.1 gave it; elsewhere room adds girth, as the
+    shoe type asks (the toe box, which starts at D)."""
+    if "ball" in st.min_clearance:
+        return np.zeros(len(z), bool)
+    return (z >= foot_z["E"] - 0.5 * BLEND_LENGTH) & (z <= foot_z["D"])
 
 
 # ----------------------------------------------------------------------- 4.2
@@ -410,6 +469,7 @@ def make_room(sections, foot_sections, foot_z, st, pose, top_y, L, blend_length=
     out = list(sections)
     z = np.array([float(s.poles[0, 2]) for s in sections])
     req = required_clearance(z, foot_z, st)
+    keep = girth_kept(z, foot_z, st)
     info = []
     cents = np.array([polar.section_centroid(s) for s in sections])
     axis = polar.common_axis(z, cents)
@@ -441,7 +501,7 @@ def make_room(sections, foot_sections, foot_z, st, pose, top_y, L, blend_length=
             cons = _pick(v, pts, us, dirs, blend_length)
             if not cons:
                 break
-            mod = _modify(c2, cons, use_weights and k == 0, blend_length, z[i])
+            mod = _modify(c2, cons, use_weights and k == 0, blend_length, z[i], keep[i])
             c2, residual = mod.curve, max(residual, mod.residual)
             total += len(cons)
             v, pts, us = _violation(c2, a, rf, req[i], top_y[i], dirs)
@@ -469,7 +529,7 @@ def _designer_section(curve, cs, a, dirs, use_weights, blend_length, z):
                  "min_weight": float(c2.weights.min()), "max_weight": float(c2.weights.max())}
 
 
-def _modify(c2, cons, use_weights, blend_length, z):
+def _modify(c2, cons, use_weights, blend_length, z, keep_length=False):
     """modify_section, guarded: constraints too many or too close for the section's poles
     give a wild minimum-energy change; then the tangent rows go, then the smallest ones."""
     where = f"section z={z:.1f} mm"
@@ -480,7 +540,8 @@ def _modify(c2, cons, use_weights, blend_length, z):
     while True:
         try:
             mod = modify_section(c2, cons, use_weights=use_weights, blend_length=blend_length,
-                                 iterations=WEIGHT_ITERATIONS, where=where)
+                                 iterations=WEIGHT_ITERATIONS, where=where, keep_length=keep_length,
+                                 energy=False)
             moved = np.linalg.norm(mod.curve.evaluate(u) - before, axis=1).max()
             if moved <= 1.5 * asked + 1.0:
                 return mod
@@ -515,13 +576,15 @@ def _pick(v, pts, us, dirs, blend_length):
     if not cons:
         return cons
     # the bottom stays where it is (the insole, the heel height and the toe spring): zero
-    # changes at the plantar point and toward the feather line, unless a change is near
+    # changes at the plantar point (its tangent too: the bottom stays flat) and toward the
+    # feather line, unless a change is within a blend length.  (Within two blend lengths,
+    # as once, dropped the holds under every toe box: the section then sank 2 mm whole.)
     th = np.degrees(polar.angles())
     for a in BOTTOM_HOLD_DEG:
         j = int(np.argmin(np.abs(((th - a) + 180) % 360 - 180)))
         d = np.abs(s[picked] - s[j])
-        if np.all(np.minimum(d, per - d) >= SPACING * blend_length):
-            cons.append(PointConstraint(float(us[j]), np.zeros(2), hold_tangent=False))
+        if np.all(np.minimum(d, per - d) >= blend_length):
+            cons.append(PointConstraint(float(us[j]), np.zeros(2), hold_tangent=(a == -90.0)))
     return cons
 
 
@@ -547,35 +610,97 @@ LOOP_KEYS = ("ball_girth", "waist_girth", "instep_girth", "long_heel_girth", "sh
 OPEN_LOOP = ()
 
 
+HEEL_GROUP = ("long_heel_girth", "short_heel_girth", "heel_width")
+GROUP_MU = 0.05           # Levenberg damping of the heel group's step (gains are 0.1-0.4)
+GROUP_STEP = 3.0          # mm: the heel group's step is at most this long
+
+
 class _Corrector:
-    """The anchored changes' update between rounds: each anchor corrects its own
-    measurement, damped.  (Broyden's method, learning the couplings, was tried: 4.2's
-    room answers the changes in steps, as constraints come and go, and the secants it
-    learns from them sent the heel girths astray.)"""
+    """The anchored changes' update between rounds.
+
+    Each anchor corrects its own measurement by a secant step on its own response (how
+    far its measurement moved per mm its anchor moved over the last two rounds, clipped
+    to [GAIN_MIN, GAIN_MAX]); damped while no response is known.  4.2's room answers a
+    smaller ball girth by pushing back over the joints, so the ball girth moves about
+    half as far as its anchor: a fixed damping crawled there.
+
+    The heel's three (HEEL_GROUP) share one region, which 4.2 leaves alone: both heel
+    tapes run round the seat and the heel width is taken at G, where the short heel
+    girth is anchored.  They are corrected together by Broyden's method (their 3x3
+    response learnt from the rounds).  Broyden over all anchors was tried: 4.2's room
+    answers the changes in steps, as constraints come and go, and the couplings it
+    learned from them sent the heel girths astray."""
 
     def __init__(self, keys):
-        self.keys = list(keys)
+        self.keys = [k for k in keys if k not in HEEL_GROUP]
+        self.group = [k for k in HEEL_GROUP if k in keys]
+        self.last = {}
+        self.gain = {}
+        self.J = np.eye(len(self.group)) * GROUP_GAIN0 if self.group else None
+        self.J0 = None if self.J is None else self.J.copy()
+        self.group_last = None
 
     def restart(self):
-        pass
+        """A new function of the same anchors: its pairs are not comparable with the old
+        ones, but the responses learnt stay the first guess."""
+        self.last = {}
+        self.group_last = None
 
     def step(self, deltas, err):
         for k in self.keys:
-            deltas[k] = float(deltas[k] - DAMPING * np.clip(err[k], -MAX_STEP, MAX_STEP))
+            if k in self.last:
+                d0, e0 = self.last[k]
+                if abs(deltas[k] - d0) > 0.05:
+                    self.gain[k] = float(np.clip((err[k] - e0) / (deltas[k] - d0), GAIN_MIN, GAIN_MAX))
+            gain = self.gain.get(k, 1.0 / DAMPING)
+            self.last[k] = (deltas[k], err[k])
+            deltas[k] = float(deltas[k] - np.clip(err[k] / gain, -MAX_STEP, MAX_STEP))
+        if not self.group:
+            return
+        d = np.array([deltas[k] for k in self.group])
+        e = np.array([err[k] for k in self.group])
+        if self.group_last is not None:
+            dd, de = d - self.group_last[0], e - self.group_last[1]
+            if dd @ dd > 0.05 ** 2:
+                self.J = self.J + np.outer(de - self.J @ dd, dd) / (dd @ dd)
+        self.group_last = (d, e)
+        # Levenberg: the short heel girth and the heel width act alike at G, so J is
+        # nearly singular along their difference and a plain J^-1 e step blows up there
+        J = self.J
+        step = np.linalg.solve(J.T @ J + GROUP_MU * np.eye(len(e)), J.T @ e)
+        if not np.all(np.isfinite(step)):
+            self.J = self.J0.copy()
+            step = e / np.diag(self.J)
+        norm = float(np.linalg.norm(step))
+        if norm > GROUP_STEP:
+            step *= GROUP_STEP / norm
+        for k, v in zip(self.group, d - step):
+            deltas[k] = float(v)
 
 
 def customize(foot_scan, shoe_type, last=None, last_db=None, overrides=None, progress=None,
-              designer=None):
+              designer=None, fit=None, segmentation=None):
     """Foot scan + shoe type -> CustomizeResult (see the module docstring).
 
     foot_scan: a Scan or a mesh file; shoe_type: a name, a JSON path or a ShoeType;
     last: a StandardLast, a last file or a name in the database; last_db: the database
     folder; overrides: rule changes (dict or JSON file, ShoeType.override); designer:
-    extra 4.2 constraints (list or JSON file, load_designer_constraints)."""
-    from .measure import measure_foot, measure_last
+    extra 4.2 constraints (list or JSON file, load_designer_constraints); fit,
+    segmentation: the foot's scanfit.ScanFit and segment.Segmentation when the caller
+    has them (a document's Fit and Segmentation objects: their parameters then shape the
+    last); progress(done, total, message) is called between stages and every round, and
+    may raise to cancel."""
+    from .blas import small_problems
+    with small_problems():
+        return _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designer,
+                          fit, segmentation)
+
+
+def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designer, fit=None,
+               seg=None):
+    from .measure import measure_foot
     from .scanfit import fit_scan
     from .segment import segment_scan
-    from .lastmodel import last_mesh
     tm = {}
     t = time.perf_counter()
 
@@ -590,9 +715,9 @@ def customize(foot_scan, shoe_type, last=None, last_db=None, overrides=None, pro
     st = _shoe_type(shoe_type, overrides)
     designer = load_designer_constraints(designer) if designer is not None else None
     scan = _scan(foot_scan)
-    fit = fit_scan(scan)
+    fit = fit if fit is not None else fit_scan(scan)
     lap("fit")
-    seg = segment_scan(scan)
+    seg = seg if seg is not None else segment_scan(scan)
     foot = measure_foot(seg.vertices, seg.faces, seg, where=scan.source)
     lap("segment_measure")
     std, selection, notes = standard_last_for(dict(foot), st, last, last_db)
@@ -601,23 +726,27 @@ def customize(foot_scan, shoe_type, last=None, last_db=None, overrides=None, pro
         notes.append(f"standard last mirrored to the {seg.side} foot")
     std_foot = std.metadata.get("foot", {})
     std_L = std_foot.get("foot_length") or std.metadata.get("size")
-    v0, f0 = last_mesh(std)
-    std_m = measure_last(v0, f0, side=seg.side, foot_length=std_L)
+    std_m = measure_standard(std, seg.side, std_L)
     lap("standard_last")
 
     L = float(foot["foot_length"])
     fz = {k: float(p.z) for k, p in seg.planes.items()}
+    ball_z = (float(foot.points["D"][2]), float(foot.points["E"][2]))
     targets = foot_targets(foot, st, std_m, std_foot)
+    fs = FootSections(fit)
+    setup = _length_setup(std, fs, fz, L, std_m, targets)
+    targets_anchor = {}
     if "instep_point" in foot.points:
-        targets_anchor = {"instep_height": float(foot["instep_height"])}
-    else:
-        targets_anchor = {}
+        # the foot's instep as it stands in the last: lifted with its heel (the heel
+        # height raises the whole rearfoot); the flat foot's height left the last's
+        # instep low on a raised heel, and its long heel tape 3-4 mm short
+        z_in = float(foot.points["instep_point"][2])
+        lift = float(np.interp(z_in, setup.zc, setup.dy))
+        targets_anchor = {"instep_height": float(foot["instep_height"]) + lift}
     anchors = default_anchors(fz, L)
     if "waist_girth" in foot.planes:
         anchors["waist_girth"] = float(foot.planes["waist_girth"].point[2])
     deltas = anchor_deltas({**targets, **targets_anchor}, std_m)
-    fs = FootSections(fit)
-    setup = prepare_scaling(std, fs, fz, L)
     history = []
     stale = 0
     spent = {"global_scaling_4_1": 0.0, "local_modification_4_2": 0.0, "measure_rounds": 0.0}
@@ -630,16 +759,20 @@ def customize(foot_scan, shoe_type, last=None, last_db=None, overrides=None, pro
     best = None
     corrector = _Corrector([k for k in LOOP_KEYS if k in targets and k in deltas and k not in OPEN_LOOP])
     for rnd in range(MAX_ROUNDS):
+        if progress:
+            progress(len(tm), 8, f"4.1 scaling and 4.2 room, round {rnd + 1}")
         res = timed("global_scaling_4_1", global_scaling, std, fs, fz, L, deltas, anchors, setup=setup)
         scaled = res.sections
-        grid0 = shape_point_grid(scaled, _axis(scaled))
+        axis0 = _axis(scaled)
+        grid0 = shape_point_grid(scaled, axis0)
         pose = pose_foot(grid0, fs, fz, L, res.foot_dx)
         top0 = grid0[..., 1].max(axis=1)
         # the rounds change control points only (3x faster); the weights come in at the end
         sections, info = timed("local_modification_4_2", make_room, scaled, fs, fz, st, pose, top0,
                                L, use_weights=False, designer=designer)
         heel, toe = _ends(sections, std, res)
-        m, _ = timed("measure_rounds", measure_custom, sections, heel, toe, seg.side, L)
+        m, _ = timed("measure_rounds", measure_custom, sections, heel, toe, seg.side, L, ball_z,
+                     bottom=False, grid=grid_after_room(sections, scaled, grid0, axis0))
         err = {k: float(m[k] - targets[k]) for k in LOOP_KEYS if k in targets}
         history.append({k: round(v, 3) for k, v in err.items()})
         if os.environ.get("LWB_DEBUG"):
@@ -647,29 +780,34 @@ def customize(foot_scan, shoe_type, last=None, last_db=None, overrides=None, pro
         worst = max(abs(e) for e in err.values())
         if best is None or worst < best["worst"] - 0.05:
             best, stale = dict(worst=worst, res=res, scaled=scaled, pose=pose, top=top0,
-                               deltas=dict(deltas)), 0
+                               deltas=dict(deltas), grid=grid0, axis=axis0), 0
         else:
             stale += 1
         if worst <= TARGET_TOL or stale >= PATIENCE:
             break
         corrector.step(deltas, err)
-    # the kept round with points AND weights, measured on the fine mesh; weights spread a
-    # change differently from poles alone, so a miss is corrected by a round or two more
+    # the kept round with points AND weights, measured again; weights spread a change
+    # differently from poles alone, so a miss is corrected by a round more
     deltas = dict(best["deltas"])
-    corrector.restart()                 # another function now (weights), the same couplings
+    corrector.restart()                 # another function now (weights), similar responses
     final = None
     for rnd in range(FINAL_ROUNDS + 1):
+        if progress:
+            progress(len(tm), 8, f"4.2 with weights, round {rnd + 1}")
         if rnd:
             res = timed("global_scaling_4_1", global_scaling, std, fs, fz, L, deltas, anchors,
                         setup=setup)
-            grid0 = shape_point_grid(res.sections, _axis(res.sections))
+            axis0 = _axis(res.sections)
+            grid0 = shape_point_grid(res.sections, axis0)
             pose, top0 = pose_foot(grid0, fs, fz, L, res.foot_dx), grid0[..., 1].max(axis=1)
         else:
             res, pose, top0 = best["res"], best["pose"], best["top"]
+            grid0, axis0 = best["grid"], best["axis"]
         secs, inf = timed("local_modification_4_2", make_room, res.sections, fs, fz, st, pose,
                           top0, L, use_weights=True, designer=designer)
         hl, tt = _ends(secs, std, res)
-        m, _ = timed("measure_rounds", measure_custom, secs, hl, tt, seg.side, L, fine=True)
+        m, _ = timed("measure_rounds", measure_custom, secs, hl, tt, seg.side, L, ball_z,
+                     grid=grid_after_room(secs, res.sections, grid0, axis0))
         err = {k: float(m[k] - targets[k]) for k in LOOP_KEYS if k in targets}
         history.append({"final": True, **{k: round(v, 3) for k, v in err.items()}})
         if os.environ.get("LWB_DEBUG"):
@@ -688,7 +826,7 @@ def customize(foot_scan, shoe_type, last=None, last_db=None, overrides=None, pro
     detail = {**{k: round(v, 3) for k, v in spent.items()}, "rounds": len(history)}
 
     grid = shape_point_grid(sections, _axis(sections))
-    net = _skin(grid)
+    net = _skin(grid, (heel, toe))
     lap("skin")
     md = dict(std.metadata)
     md.update({"landmarks": {"heel_point": heel, "toe_tip": toe}, "foot": dict(foot),
@@ -711,15 +849,57 @@ def customize(foot_scan, shoe_type, last=None, last_db=None, overrides=None, pro
                            fgrid, res, selection, notes)
 
 
-def _skin(grid):
-    """skin.skin; its knot insertion indexes past the end when the toe-end row is the
-    worst (an IndexError in skin.py, reported): then a looser V tolerance."""
+def _bottom_tape(setup, z, ext):
+    """Side-view tape under the sections' bottom points from the seat back to the toe
+    end (the bottom stays through 4.1), for the standard (z = setup.zl) or the custom
+    last (setup.zc): the same sections, so their difference is the length 4.1's z map
+    adds."""
+    from .plane_cut import lower_tape_length
+    sb = float(setup.last.metadata.get("landmarks", {}).get("seat_back", [0, 0, setup.zl[0]])[2])
+    on = setup.zl >= sb
+    toe = setup.last.ends()[1]
+    pts = np.c_[z[on], setup.bottom[on, 1]]
+    return lower_tape_length(np.vstack([pts, [ext, toe[1]]]))
+
+
+def _length_setup(std, fs, fz, L, std_m, targets):
+    """prepare_scaling with the toe extension (toe tip A to the last's toe end O') that
+    gives the target last-bottom length: 4.1's z map stretches the standard's bottom
+    along z, and a tape over a raised heel grows less than z does (a dress last missed by
+    1.7 mm), so the extension is corrected by the predicted miss, twice."""
+    setup = prepare_scaling(std, fs, fz, L)
+    if "last_bottom_length" not in targets or "last_bottom_length" not in std_m:
+        return setup
+    lz0 = setup.lz
+    ext = lz0["O'"] - lz0["A"]
+    base = _bottom_tape(setup, setup.zl, lz0["O'"])
+    for _ in range(2):
+        pred = std_m["last_bottom_length"] + _bottom_tape(setup, setup.zc, setup.fz["O'"]) - base
+        miss = pred - targets["last_bottom_length"]
+        if abs(miss) < 0.05:
+            break
+        ext -= miss
+        setup = prepare_scaling(std, fs, fz, L, toe_extension=ext)
+    return setup
+
+
+def skin_sections(sections, ends=None):
+    """4.3 for a stack of closed sections (ClosedNurbs at their z, heel to toe): shape
+    points about the common centroid axis, V smoothing, the control net, closed on
+    ends = (heel point, toe tip) when given (skin.close_ends)."""
+    return _skin(shape_point_grid(sections, _axis(sections)), ends)
+
+
+def _skin(grid, ends=None):
+    """skin.skin, closed on the heel point and the toe tip (skin.close_ends); its knot
+    insertion indexes past the end when the toe-end row is the worst (an IndexError in
+    skin.py, reported): then a looser V tolerance."""
     for tol in (0.1, 0.2, 0.4, 0.8):
         try:
-            return skin(grid, v_tolerance=tol)
+            return skin(grid, v_tolerance=tol, ends=ends)
         except IndexError:
             continue
-    return skin(grid, v_tolerance=10.0)
+    return skin(grid, v_tolerance=10.0, ends=ends)
 
 
 def _axis(sections):

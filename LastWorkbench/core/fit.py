@@ -36,6 +36,16 @@ def chi2_quantile_per_dof(k):
     return (1.0 - h + NOISE_QUANTILE_Z * np.sqrt(h)) ** 3
 # Spans whose error is below this fraction of the worst span's wait for the next round.
 REFINE_FRACTION = 0.7
+# A new knot keeps at least this fraction of the median data spacing from the others.
+MIN_GAP_FRACTION = 0.05
+# Between data points the curve may leave the chord by its sagitta (on the circle through
+# the neighbouring points, or a SAG_RADIUS mm one) plus SPIKE_FACTOR times the larger of
+# the tolerance and the deviation at the points, and at least SPIKE_MIN mm (noisy data
+# put their chords' midpoints off the curve too); beyond, the knots that allowed it are
+# undone (a 0.24 mm swing between points was found on a stored last's section).
+SAG_RADIUS = 3.0
+SPIKE_FACTOR = 3.0
+SPIKE_MIN = 0.2
 
 
 @dataclass
@@ -46,8 +56,9 @@ class FitResult:
     noise_sigma: float             # mm, noise floor estimated from the data
     n_points: int
     iterations: int
-    stopped: str                   # "tolerance" | "noise floor" | "max poles"
+    stopped: str                   # "tolerance" | "noise floor" | "max poles" | "knot gap"
     params: np.ndarray = field(repr=False, default=None)
+    max_between: float = 0.0       # mm, _between_deviation: the curve between the data points
 
 
 def _parameters(points, method):
@@ -143,14 +154,26 @@ def fit_closed_section(points, tolerance=0.05, degree=3, parametrization="chord"
         raise FitError(where, "all points coincide")
     max_poles = int(max_poles or max(need, min(m // 2, 500)))
     sigma = estimate_noise(q) if m >= 4 * need else 0.0
+    min_gap = MIN_GAP_FRACTION * float(np.median(np.diff(np.r_[u, period])))
 
     knots = averaged_knots(u, period, max(need, min(initial_poles, max_poles)))
     stopped, it = "max poles", 0
+    prev = None
     while True:
         it += 1
         basis = PeriodicBasis(knots, degree)
         curve = ClosedNurbs(_solve(basis, u, q, fairness), knots, degree)
         u, dist = _project(curve, q, u)
+        between = _between_deviation(curve, q, u)
+        if prev is not None and between > max(SPIKE_FACTOR * float(dist.max()),
+                                              SPIKE_FACTOR * tolerance, SPIKE_MIN) \
+                and between > prev[3] + tolerance:
+            # the last knots let the curve swing out between the data points (a span with
+            # too few points to hold it): keep the fit before them
+            curve, u, dist, between = prev
+            stopped = "spike guard"
+            break
+        prev = (curve, u, dist, between)
         if dist.max() <= tolerance:
             stopped = "tolerance"
             break
@@ -176,8 +199,38 @@ def fit_closed_section(points, tolerance=0.05, degree=3, parametrization="chord"
         order = np.argsort(u, kind="stable")
         first = np.concatenate([[0], np.cumsum(count)])
         new = u[order[(first[bad] + first[bad + 1]) // 2]]
+        # a knot almost on another is one OCCT refuses ("knots interval values too
+        # close"); the span's midpoint is taken instead, or the span is left
+        lo, hi = knots[bad], knots[bad + 1]
+        new = np.where(np.minimum(new - lo, hi - new) >= min_gap, new, 0.5 * (lo + hi))
+        new = new[hi - lo >= 2 * min_gap]
+        if len(new) == 0:
+            stopped = "knot gap"
+            break
         knots = np.unique(np.concatenate([knots, new]))
         if len(knots) - 1 == n:           # medians fell on existing knots: nothing to gain
             break
     return FitResult(curve, float(dist.max()), float(np.sqrt(np.mean(dist ** 2))), sigma,
-                     m, it, stopped, u)
+                     m, it, stopped, u, float(between))
+
+
+def _between_deviation(curve, points, u):
+    """Largest distance, halfway between consecutive data points, from the curve to the
+    chord between them, less the chord's sagitta on a circle through the three
+    neighbouring points: what the curve does where no datum watches it."""
+    order = np.argsort(u)
+    uu, qq = u[order], points[order]
+    du = np.diff(np.r_[uu, uu[0] + curve.period])
+    um = curve.basis.wrap(uu + 0.5 * du)
+    mid = 0.5 * (qq + np.roll(qq, -1, axis=0))
+    d = np.linalg.norm(curve.evaluate(um)[:, :qq.shape[1]] - mid, axis=1)
+    nxt = np.roll(qq, -1, axis=0)
+    h = np.linalg.norm(nxt - qq, axis=1)
+    # sagitta allowance: the chord on the circle through each point and its neighbours
+    # (a feather edge's corner is sharp), but no flatter than a SAG_RADIUS mm circle
+    a, b = np.roll(qq, 1, axis=0) - qq, nxt - qq
+    cross = np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    la, lb, lc = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1), np.linalg.norm(b - a, axis=1)
+    radius = np.where(cross > 1e-12, la * lb * lc / (2.0 * np.maximum(cross, 1e-12)), np.inf)
+    r = np.minimum(np.minimum(radius, np.roll(radius, -1)), SAG_RADIUS)
+    return float(np.max(d - h ** 2 / (8.0 * r)))

@@ -243,14 +243,23 @@ class ScalingResult:
     timings_s: dict = field(default_factory=dict)
 
 
+LONG_HEEL_ANCHOR = 0.45    # fraction of L: where the long heel tape runs over the top and
+                           # the short one (topped at the bend, 33 %) does not
+
+
 def default_anchors(foot_z, L):
     """z of the anchors on the foot: heel girth and heel width at G, the long heel girth at
-    the instep bend (33 % L), waist at F, instep girth and height at 52 % L, ball girth and
-    width midway between D and E.  customize.py moves the waist to where the foot's
-    measured waist is."""
+    45 % L (between the instep bend and the instep point), waist at F, instep girth and
+    height at 52 % L, ball girth and width midway between D and E.  customize.py moves
+    the waist to where the foot's measured waist is.
+
+    The long heel anchor sat at the instep bend once: there it moved the short heel tape
+    (whose top is the bend) 13 times as far as the long one, and the loop could not
+    separate the two (a work boot's long heel stayed 3.6 mm short).  At 45 % it moves
+    the long tape alone."""
     zI = foot_z["I"]
     ball = 0.5 * (foot_z["D"] + foot_z["E"])
-    return {"short_heel_girth": foot_z["G"], "long_heel_girth": zI + INSTEP_BEND * L,
+    return {"short_heel_girth": foot_z["G"], "long_heel_girth": zI + LONG_HEEL_ANCHOR * L,
             "waist_girth": foot_z["F"], "instep_girth": zI + INSTEP * L, "ball_girth": ball,
             "heel_width": foot_z["G"], "ball_width": ball, "instep_height": zI + INSTEP * L}
 
@@ -360,15 +369,24 @@ def foot_dx(last_pts, foot_pts, z, foot_z, sole):
     return float(np.median(d)) if d else 0.0
 
 
+def _span_samples(b, per_span, offset):
+    """per_span parameters inside every knot span (offset 0.5: centred, 0: from its
+    start): each span holds samples however short it is.  Samples evenly spaced over the
+    whole period left a 0.01 mm span of a standard section empty, and its pole, held by
+    nothing, shot 200 mm out of the refitted section."""
+    k = b.knots
+    t = (np.arange(per_span) + offset) / per_span
+    return (k[:-1, None] + np.diff(k)[:, None] * t[None, :]).ravel()
+
+
 def _refit_matrices(curve, per_span=6):
     """3.1's least squares on the standard section's own knots and parameters: the
     samples, the pseudo-inverse (N^T N)^-1 N^T, and check samples between them."""
     b = curve.basis
-    m = per_span * b.n
-    u = b.knots[0] + b.period * (np.arange(m) + 0.5) / m
+    u = _span_samples(b, per_span, 0.5)
     N = b.design(u)
     pinv = np.linalg.solve(N.T @ N + 1e-10 * np.eye(b.n), N.T)
-    uc = b.knots[0] + b.period * np.arange(m) / m
+    uc = _span_samples(b, per_span, 0.0)
     return curve.evaluate(u)[:, :2], pinv, curve.evaluate(uc)[:, :2], b.design(uc)
 
 
@@ -461,13 +479,12 @@ def refit_transformed(curve, fn, per_span=6):
     standard section's own knots and parameters: one linear solve, and the knots the 3.1
     fit refined at the feather edge stay where they are.  Returns (2D curve, max dev)."""
     b = curve.basis
-    m = per_span * b.n
-    u = b.knots[0] + b.period * (np.arange(m) + 0.5) / m
+    u = _span_samples(b, per_span, 0.5)
     q = fn(curve.evaluate(u)[:, :2])
     N = b.design(u)
     poles = np.linalg.solve(N.T @ N + 1e-10 * np.eye(b.n), N.T @ q)
     new = ClosedNurbs(poles, b.knots, b.degree)
-    check = b.knots[0] + b.period * np.arange(m) / m
+    check = _span_samples(b, per_span, 0.0)
     dev = float(np.linalg.norm(new.evaluate(check) - fn(curve.evaluate(check)[:, :2]), axis=1).max())
     return new, dev
 

@@ -661,6 +661,8 @@ def measure_skin(verts, faces, ring_z, rings, lz):
     S = line[0]
     # along the bottom centre line in side view: a tape from the seat back to the toe
     # tip, unaffected by where the section centres swing to an oblique toe's tip
+    # the polyline over the skin's own smooth rings: within 0.3 mm of measure.py's taut
+    # tape (lower_tape_length), which the database's stored lasts were not built with
     bottom_length = float(np.linalg.norm(np.diff(line[:, 1:], axis=0), axis=1).sum())
     x_axis = np.array([1.0, 0.0, 0.0])
     long_heel = _plane_cut_length(verts, faces, S, np.cross(x_axis, T_I - S))

@@ -55,7 +55,7 @@ class Modification:
     notes: list = field(default_factory=list)
 
 
-def strain_energy_change(old, new, blend_length=None, samples=4000):
+def strain_energy_change(old, new, blend_length=None, samples=1024):
     """int |new'' - old''|^2 du (the paper's beam energy), plus the foundation term
     int |new - old|^2 / l^4 when blend_length l is given: what modify_section minimises."""
     u = old.knots[0] + old.period * (np.arange(samples) + 0.5) / samples
@@ -106,11 +106,52 @@ def _energy_operator(curve, blend_length, samples=512):
     return (d2.T @ d2 + d0.T @ d0 / blend_length ** 4) * du
 
 
-def _constraint_rows(curve, constraints, targets):
-    """Rows A x = b taking the current curve to the targets (point, tangent, curvature)."""
+LENGTH_SAMPLES = 256
+
+
+def section_length(curve, samples=LENGTH_SAMPLES):
+    """The section's perimeter (midpoint rule on |p'|; exact to ~1e-4 mm here)."""
+    u = curve.knots[0] + curve.period * (np.arange(samples) + 0.5) / samples
+    return float(np.linalg.norm(curve.evaluate(u, 1), axis=1).sum() * curve.period / samples)
+
+
+def _length_row(curve, samples=LENGTH_SAMPLES):
+    """Row g with dL = g x to first order: dL = int t . dp' du (t the unit tangent)."""
+    u = curve.knots[0] + curve.period * (np.arange(samples) + 0.5) / samples
+    D, (_, p1, _) = _linear_maps(curve, u)
+    t = p1 / np.linalg.norm(p1, axis=1, keepdims=True)
+    return np.einsum("md,mdv->v", t, D[1]) * curve.period / samples
+
+
+_POLE_ENERGY = {}
+
+
+def _pole_energy(curve, blend_length):
+    """The energy operator's pole block (regularised).  It depends on the knots, the
+    weights and the blend length only, not on the poles: a section's passes, retries and
+    rounds share it, so it is kept (a few dozen entries)."""
+    key = (curve.knots.tobytes(), curve.weights.tobytes(), curve.degree, curve.poles.shape,
+           float(blend_length))
+    Q = _POLE_ENERGY.get(key)
+    if Q is None:
+        n, dim = curve.poles.shape
+        Q = _energy_operator(curve, blend_length)[:dim * n, :dim * n]
+        Q = Q + 1e-9 * np.trace(Q) / len(Q) * np.eye(len(Q))
+        if len(_POLE_ENERGY) > 512:
+            _POLE_ENERGY.clear()
+        _POLE_ENERGY[key] = Q
+    return Q
+
+
+def _constraint_rows(curve, constraints, targets, length=None):
+    """Rows A x = b taking the current curve to the targets (point, tangent, curvature)
+    and, with length (mm), to that perimeter (to first order)."""
     us = np.array([c.u for c in constraints])
     D, (p0, p1, p2) = _linear_maps(curve, us)
     rows, rhs = [], []
+    if length is not None:
+        rows.append(_length_row(curve)[None])
+        rhs.append([length - section_length(curve)])
     for i, c in enumerate(constraints):
         point, tangent, curvature = targets[i]
         rows.append(D[0][i])
@@ -143,17 +184,33 @@ def _kkt(Q, g, A, rhs):
     return Qi_At @ lam - Qi_g
 
 
-def _pole_only(curve, constraints, targets, blend_length):
+LENGTH_TOL = 0.01          # mm: the kept perimeter, after at most LENGTH_STEPS corrections
+LENGTH_STEPS = 3
+
+
+def _pole_only(curve, constraints, targets, blend_length, length=None):
     """Minimum-energy pole change meeting the constraints: exact, the curve being linear
-    in its poles when the weights stay."""
+    in its poles when the weights stay.  length: the perimeter to keep, a nonlinear
+    constraint met by re-solving with its row's right-hand side corrected (the other
+    rows stay exact: only the change along the length direction moves)."""
     n, dim = curve.poles.shape
-    A, rhs = _constraint_rows(curve, constraints, targets)
-    Q = _energy_operator(curve, blend_length)[:dim * n, :dim * n]
-    Q = Q + 1e-9 * np.trace(Q) / len(Q) * np.eye(len(Q))
-    return _apply(curve, _kkt(Q, np.zeros(len(Q)), A[:, :dim * n], rhs), False)
+    A, rhs = _constraint_rows(curve, constraints, targets, length)
+    Q = _pole_energy(curve, blend_length)
+    A = A[:, :dim * n]
+    new = _apply(curve, _kkt(Q, np.zeros(len(Q)), A, rhs), False)
+    if length is None:
+        return new
+    for _ in range(LENGTH_STEPS):
+        miss = length - section_length(new)
+        if abs(miss) <= LENGTH_TOL:
+            break
+        rhs[0] += miss
+        new = _apply(curve, _kkt(Q, np.zeros(len(Q)), A, rhs), False)
+    return new
 
 
-def _weights_descent(original, start, constraints, targets, blend_length, iterations, samples=512):
+def _weights_descent(original, start, constraints, targets, blend_length, iterations, samples=512,
+                     length=None):
     """Gauss-Newton on the true energy of the change over poles AND weights, each step
     projected back onto the constraints by a pole-only correction; only steps that lower
     the energy are taken, so the result is never worse than the pole-only change."""
@@ -174,7 +231,7 @@ def _weights_descent(original, start, constraints, targets, blend_length, iterat
         ridge = np.ones(len(Q))
         ridge[dim * n:] = scale ** 2        # weights in length units
         Q = Q + 1e-6 * np.trace(Q) / len(Q) * np.diag(ridge)
-        A, rhs = _constraint_rows(best, constraints, targets)
+        A, rhs = _constraint_rows(best, constraints, targets, length)
         gauge = np.zeros(A.shape[1])        # scaling all eps_i alike changes nothing
         gauge[dim * n:] = 1.0
         x = _kkt(Q, g, np.vstack([A, gauge]), np.r_[rhs, 0.0])
@@ -183,7 +240,7 @@ def _weights_descent(original, start, constraints, targets, blend_length, iterat
             cand = _apply(best, alpha * x, True)
             if cand is None:
                 continue
-            cand = _pole_only(cand, constraints, targets, blend_length)
+            cand = _pole_only(cand, constraints, targets, blend_length, length)
             e = strain_energy_change(original, cand, blend_length)
             if e < best_e * (1 - 1e-6):
                 best, best_e, improved = cand, e, True
@@ -194,9 +251,15 @@ def _weights_descent(original, start, constraints, targets, blend_length, iterat
 
 
 def modify_section(curve, constraints, use_weights=True, blend_length=12.0, iterations=6,
-                   where="section"):
+                   where="section", keep_length=False, energy=True):
     """Apply point constraints to a closed section by the minimum strain-energy change of
-    control points and weights (use_weights=False: control points only)."""
+    control points and weights (use_weights=False: control points only).
+
+    energy=False leaves Modification.energy nan (a loop that does not report it saves
+    the integral).
+    keep_length: the section's perimeter stays as it was (to LENGTH_TOL): where the
+    room is made at a joint whose girth is targeted, the girth the room adds is taken
+    back where the change is cheapest, not by scaling the whole section down."""
     if not constraints:
         return Modification(curve, 0.0, 0.0, float(curve.weights.min()), float(curve.weights.max()))
     n, dim = curve.poles.shape
@@ -208,14 +271,21 @@ def modify_section(curve, constraints, use_weights=True, blend_length=12.0, iter
     us = np.array([c.u for c in constraints])
     _, (p0, p1, p2) = _linear_maps(curve, us)
     targets = [(p0[i] + np.asarray(c.displacement, float), p1[i], p2[i]) for i, c in enumerate(constraints)]
-    A, _ = _constraint_rows(curve, constraints, targets)
+    length = section_length(curve) if keep_length else None
+    A, _ = _constraint_rows(curve, constraints, targets, length)
     if np.linalg.matrix_rank(A[:, :dim * n]) < len(A):
         raise LastWBError(where, f"{len(constraints)} constraints are too many or too close together "
                                  f"for a section of {n} poles")
-    new = _pole_only(curve, constraints, targets, blend_length)
+    new = _pole_only(curve, constraints, targets, blend_length, length)
     if use_weights:
-        new = _weights_descent(curve, new, constraints, targets, blend_length, iterations)
+        new = _weights_descent(curve, new, constraints, targets, blend_length, iterations,
+                               length=length)
     got = np.array([new.evaluate([c.u])[0] for c in constraints])
     residual = float(np.abs(got - np.array([t[0] for t in targets])).max())
-    return Modification(new, residual, strain_energy_change(curve, new, blend_length),
-                        float(new.weights.min()), float(new.weights.max()))
+    notes = []
+    if keep_length:
+        miss = section_length(new) - length
+        if abs(miss) > LENGTH_TOL:
+            notes.append(f"perimeter kept to {miss:+.3f} mm")
+    e = strain_energy_change(curve, new, blend_length) if energy else float("nan")
+    return Modification(new, residual, e, float(new.weights.min()), float(new.weights.max()), notes)

@@ -18,7 +18,12 @@ it is made for).  Feature planes are those of segment.py.
   last_bottom_length last: along the bottom from the seat back to the toe end, following
                      the bottom centre line (in each cross-section, where the vertical
                      through its mean point leaves its lower side: the plantar point of
-                     sections.py and lastmodel) in 3D, as a tape laid along the bottom.
+                     sections.py and lastmodel) in side view (y, z), as a tape laid along
+                     the bottom and read on the last's side profile (pulled taut: the
+                     lower convex chain, bridging hollows and mesh jitter): the centre line's
+                     swing in x toward an oblique toe is not counted (project choice, as
+                     lastmodel measures the database's lasts: the length rule of FIELD.md
+                     is a length along the foot, not across it).
                      It starts at the seat back, under the heel point, as the length rule
                      "bottom length = foot length + toe allowance - heel allowance"
                      (docs/FIELD.md) counts it.
@@ -32,10 +37,10 @@ it is made for).  Feature planes are those of segment.py.
                      feature fractions, resources/shoe_types/grading.json).
   instep_height      height of the instep point above the ground.
   instep_girth       the tape round that cross-section.
-  waist_girth        the narrowest girth of the cross-sections between the instep point
-                     and the 5th MTP plane E (the waist of a last is its narrowest girth
-                     there, as lastmodel measures it).  This is the last maker's waist over
-                     the metatarsals, not the footprint waist F (41 %) of segment.py.
+  waist_girth        the tape round the cross-section midway between the instep point
+                     and the 5th MTP plane E (57.75 % of L on a graded foot: lastmodel's
+                     place).  This is the last maker's waist over the metatarsals, not the
+                     footprint waist F (41 %) of segment.py.
   seat_back          the back-bottom corner of the heel: on the vertical section along Z
                      through the heel point, the point that stands out most down and back
                      (support point along (0, -1, -1)/sqrt 2); on a last the back end of
@@ -61,20 +66,20 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from .errors import InputError
-from .plane_cut import (boundary_edges, girth as tape_girth, hull_perimeter, parallel_crossings,
+from .plane_cut import (boundary_edges, girth as tape_girth, lower_tape_length, parallel_crossings,
                         plane_section)
 
-__all__ = ["Measurements", "DEFINITIONS", "INSTEP", "INSTEP_BEND", "measure_foot",
-           "measure_last", "section_at_z"]
+__all__ = ["Measurements", "DEFINITIONS", "INSTEP", "INSTEP_BEND", "ball_points_at",
+           "measure_foot", "measure_last", "section_at_z"]
 
 DEFINITIONS = {
     "foot_length": "heel point to toe tip along the long axis (zA - zI)",
     "stick_length": "heel point to toe end along the long axis, flat on the ground",
-    "last_bottom_length": "seat back to toe end along the bottom centre line",
+    "last_bottom_length": "seat back to toe end along the bottom centre line, in side view",
     "ball_girth": "tape through the 1st and 5th MTP points, plane containing the vertical",
     "ball_width": "|x_D - x_E| across the long axis (1st and 5th MTP points)",
     "ball_width_oblique": "plan-view distance between the 1st and 5th MTP points",
-    "waist_girth": "narrowest cross-section girth between the instep and the 5th MTP",
+    "waist_girth": "cross-section girth midway between the instep and the 5th MTP",
     "instep_girth": "tape round the cross-section at the instep point (52 % of L)",
     "instep_height": "height of the instep point (top of the section at 52 % of L)",
     "long_heel_girth": "tape from the instep point round the seat back",
@@ -243,7 +248,7 @@ def _common(m, v, f, heel_point, pD, pE, zp, L, where):
     sec = _section(v, f, z_bend, "instep bend", where)
     bend = sec[int(np.argmax(sec[:, 1]))]
     m.points["instep_bend"] = bend
-    top = _top_boundary(v, f)
+    top = _top_boundary(v, f) if m.kind == "foot" else None     # a last is closed
     if top is not None and np.min(np.linalg.norm(top - bend, axis=1)) < 3.0:
         m.notes.append(f"short heel girth: the scan stops at the instep bend (z = {z_bend:.0f} mm, "
                        f"y = {bend[1]:.0f} mm); the tape is taken over the top of the scan")
@@ -266,27 +271,35 @@ def _z_sections(v, f, zs):
     return np.split(p, cuts)
 
 
-def _waist(m, v, f, z0, z1, where, step=1.0):
-    """Narrowest cross-section girth in [z0, z1], refined by a parabola through the least
-    three."""
-    if z1 <= z0 + 2 * step:
+def _waist(m, v, f, z0, z1, where):
+    """The tape round the cross-section midway between the instep (z0) and the 5th MTP
+    plane (z1): a fixed place, as lastmodel measures the database's lasts (the narrowest
+    girth there is ill-defined on a last, whose girth hardly changes over the waist)."""
+    if z1 <= z0 + 2.0:
         raise InputError(where, f"the 5th MTP plane (z = {z1:.1f} mm) is not in front of the "
                                 f"instep (z = {z0:.1f} mm)")
-    zs = np.arange(z0, z1 + 1e-9, step)
-    g = np.array([hull_perimeter(p[:, :2])[0] if len(p) >= 3 else np.inf
-                  for p in _z_sections(v, f, zs)])
-    k = int(np.argmin(g))
-    zw = zs[k]
-    if 0 < k < len(g) - 1:
-        a, b, c = g[k - 1], g[k], g[k + 1]
-        den = a - 2 * b + c
-        if den > 1e-12:
-            zw = zs[k] + 0.5 * step * (a - c) / den
-    sec = section_at_z(v, f, zw)
+    zw = 0.5 * (z0 + z1)
+    sec = _section(v, f, zw, "waist", where)
     _girth(m, "waist_girth", v, f, sec[int(np.argmax(sec[:, 1]))], _Z, where)
 
 
-_LAST_KEYS = {"side", "foot_length", "ball_points", "planes"}
+def ball_points_at(vertices, faces, z_medial, z_lateral, side):
+    """The 1st and 5th MTP points of a last made for a known foot: the medial and the
+    lateral extremes of its cross-sections at the foot's joint planes D and E.  A custom
+    last is measured through its foot's joints: the outline maxima (last_ball_points,
+    for a last of unknown foot) wander onto the room made over a bunion."""
+    if side not in ("right", "left"):
+        raise InputError("last", f"side must be 'right' or 'left', not {side!r}")
+    medial = 1.0 if side == "right" else -1.0       # frame.py: a right foot's medial side is +X
+    v, f = _mesh(vertices, faces, "last")
+    out = []
+    for z, sign, what in ((z_medial, medial, "1st MTP plane D"), (z_lateral, -medial, "5th MTP plane E")):
+        sec = _section(v, f, float(z), what, "last")
+        out.append(sec[int(np.argmax(sign * sec[:, 0]))])
+    return out[0], out[1]
+
+
+_LAST_KEYS = {"side", "foot_length", "ball_points", "planes", "bottom"}
 
 
 def measure_last(vertices, faces, **known):
@@ -303,6 +316,8 @@ def measure_last(vertices, faces, **known):
                    (90 %) from the heel point; default: from the 1st MTP point,
                    (zD - zI) / 0.725 (docs/FIELD.md), with a note
       planes       mapping "G" / "B" -> z (mm) overriding those two planes
+      bottom       False: leave out the bottom line's measures (last_bottom_length,
+                   toe_spring), a third of the time, for loops that do not target them
     """
     unknown = set(known) - _LAST_KEYS
     if unknown:
@@ -336,6 +351,8 @@ def measure_last(vertices, faces, **known):
     zp.update({k: float(z) for k, z in (known.get("planes") or {}).items() if k in zp})
     _common(m, v, f, heel, pD, pE, zp, L, where)
     m["heel_height"] = float(m.points["heel_seat"][1])
+    if known.get("bottom") is False:
+        return m
     # the bottom: the vertical section through the heel point and the toe end
     prof, _ = _vertical_section(v, f, heel, toe - heel)
     tip = _support(prof[prof[:, 2] > toe[2] - 0.25 * S], _DOWN_FRONT)
@@ -343,7 +360,9 @@ def measure_last(vertices, faces, **known):
     m["toe_spring"] = float(tip[1])
     seat = m.points["seat_back"]
     path = np.vstack([seat, _bottom_centre_line(v, f, seat[2], toe[2]), toe])
-    m["last_bottom_length"] = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    # in side view (z, y): the tape along the bottom, not the bottom centre's swing in x
+    # toward an oblique toe's tip (lastmodel measures the database's lasts so)
+    m["last_bottom_length"] = lower_tape_length(path[:, [2, 1]])
     return m
 
 

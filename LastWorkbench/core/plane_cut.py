@@ -146,6 +146,25 @@ def hull_perimeter(points2d):
     return float(np.linalg.norm(ring - np.roll(ring, -1, axis=0), axis=1).sum()), h.vertices
 
 
+def lower_tape_length(points2d):
+    """Length of a tape pulled taut under a profile: the lower convex chain of 2D points
+    (x along, y up) from the first to the last in x.  A tape bridges hollows and mesh
+    jitter alike, where a polyline through the points would count every wiggle."""
+    p = np.asarray(points2d, float)
+    p = p[np.lexsort((p[:, 1], p[:, 0]))]
+    chain = []
+    for q in p:                 # Andrew's monotone chain, lower half
+        while len(chain) >= 2:
+            a, b = chain[-2], chain[-1]
+            if (b[0] - a[0]) * (q[1] - a[1]) - (b[1] - a[1]) * (q[0] - a[0]) <= 0:
+                chain.pop()
+            else:
+                break
+        chain.append(q)
+    c = np.array(chain)
+    return float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum()) if len(c) > 1 else 0.0
+
+
 @dataclass
 class Girth:
     """A tape measurement: its length, the plane it lies in, and the loop it follows."""

@@ -21,6 +21,11 @@ def section_centroid(curve, count=720):
     xn, yn = np.roll(x, -1), np.roll(y, -1)
     cr = x * yn - xn * y
     a = cr.sum() / 2
+    span = float(np.ptp(p, axis=0).max()) if len(p) else 0.0
+    if not abs(a) > 1e-9 * span ** 2:
+        # no area to speak of (a figure eight, a degenerate section): its mean point,
+        # and no division warning on stderr; the fit refuses such sections in one line
+        return p.mean(axis=0)
     return np.array([((x + xn) * cr).sum(), ((y + yn) * cr).sum()]) / (6 * a)
 
 

@@ -10,7 +10,8 @@ import numpy as np
 
 from . import polar
 from .bspline import ClosedNurbs
-from .errors import FitError, InputError
+from .blas import small_problems
+from .errors import InputError
 from .fit import fit_closed_section
 from .frame import find_frame
 from .scan import Scan
@@ -86,6 +87,15 @@ def prepare_scan(scan, units=None):
     return frame.apply(pts), m, unit, [note]
 
 
+def _fit_one(s, tolerance, degree, parametrization, source):
+    where = f"{source}: section z={s.z:.1f} mm"
+    r = fit_closed_section(s.points, tolerance, degree, parametrization, where=where)
+    poles = np.c_[r.curve.poles, np.full(len(r.curve.poles), s.z)]
+    return SectionFit(s.z, ClosedNurbs(poles, r.curve.knots, degree), r.n_points,
+                      r.max_deviation, r.rms_deviation, r.noise_sigma, r.stopped,
+                      s.gaps, s.method)
+
+
 def fit_scan(scan: Scan, spacing=2.0, tolerance=0.05, degree=3, units=None,
              parametrization="chord", progress=None):
     """Fit every cross-section of a foot or last scan."""
@@ -97,18 +107,11 @@ def fit_scan(scan: Scan, spacing=2.0, tolerance=0.05, degree=3, units=None,
         notes.append(f"{dropped} end sections with too few points dropped")
     t2 = time.perf_counter()
     fits = []
-    for i, s in enumerate(secs):
-        where = f"{scan.source}: section z={s.z:.1f} mm"
-        try:
-            r = fit_closed_section(s.points, tolerance, degree, parametrization, where=where)
-        except FitError:
-            raise
-        poles = np.c_[r.curve.poles, np.full(len(r.curve.poles), s.z)]
-        fits.append(SectionFit(s.z, ClosedNurbs(poles, r.curve.knots, degree), r.n_points,
-                               r.max_deviation, r.rms_deviation, r.noise_sigma, r.stopped,
-                               s.gaps, s.method))
-        if progress:
-            progress(i + 1, len(secs), f"fitted section z={s.z:.1f} mm")
+    with small_problems():
+        for i, s in enumerate(secs):
+            fits.append(_fit_one(s, tolerance, degree, parametrization, scan.source))
+            if progress:
+                progress(i + 1, len(secs), f"fitted section z={s.z:.1f} mm")
     t3 = time.perf_counter()
     if len(fits) < 4:
         raise InputError(scan.source, f"only {len(fits)} sections at {spacing} mm spacing; need at least 4")

@@ -31,6 +31,7 @@ class SkinNet:
     degree_v: int
     max_v_deviation: float   # largest distance of a shape point from its V curve, mm
     z_range: tuple
+    capped: tuple = (False, False)   # (heel, toe): the net closes on the end point itself
 
 
 def shape_point_grid(sections, axis, n_angles=polar.N_ANGLES):
@@ -56,7 +57,8 @@ def v_knots_for(z, spacing, end_refine=3):
     return np.unique(np.array(inner))
 
 
-def skin(grid, v_knot_spacing=8.0, v_tolerance=0.1, degree_v=3, degree_u=3, max_rounds=8):
+def skin(grid, v_knot_spacing=8.0, v_tolerance=0.1, degree_v=3, degree_u=3, max_rounds=8,
+         ends=None):
     """Smooth the shape points along V and build the surface control net.
 
     The V fit starts with knots every v_knot_spacing mm and inserts knots in the spans
@@ -91,7 +93,85 @@ def skin(grid, v_knot_spacing=8.0, v_tolerance=0.1, degree_v=3, degree_u=3, max_
     poles = spl.c.reshape(-1, nu, 3)
     u_knots = np.arange(nu + 1, dtype=float) / nu
     v_unique, v_mults = np.unique(t, return_counts=True)
-    return SkinNet(poles, u_knots, v_unique, v_mults, degree_u, degree_v, float(dev.max()), (z[0], z[-1]))
+    net = SkinNet(poles, u_knots, v_unique, v_mults, degree_u, degree_v, float(dev.max()), (z[0], z[-1]))
+    if ends is not None:
+        net = close_ends(net, *ends)
+    return net
+
+
+def _cap_rows(ring, before, tip):
+    """Three pole rows of a Bezier span from the end ring to the end point, per column:
+    Q1 on the ring's V tangent (G1 with the net), Q2 in the plane through the tip across
+    the axis, Q3 = the tip.  Q2 and Q3 in one plane make the tangent plane at the tip
+    that plane: the end is rounded, not pointed.  None when the tip is not inside the
+    ring seen along the axis (the cap would fold)."""
+    gap = tip[2] - ring[0, 2]
+    sign = np.sign(gap)
+    gap = abs(gap)
+    if gap < 1e-6:
+        return None
+    t = ring - before
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+    along = sign * t[:, 2]
+    reach = np.linalg.norm(ring[:, :2] - ring[:, :2].mean(axis=0), axis=1)
+    a = np.where(along > 0.25, 0.5 * gap / np.maximum(along, 0.25), 0.5 * gap)
+    a = np.minimum(a, 0.5 * np.maximum(reach, gap))
+    q1 = ring + a[:, None] * t
+    if np.any(sign * (q1[:, 2] - ring[:, 2]) < 0) or np.any(sign * (tip[2] - q1[:, 2]) < 0):
+        return None
+    # a last's toe tip sits low, at the toe spring, often at or under the end ring's edge
+    # as seen along the axis: the apex then moves toward the ring's centre until it is
+    # inside both rings
+    c = ring[:, :2].mean(axis=0)
+    for lam in (1.0, 0.8, 0.6, 0.4, 0.2, 0.0):
+        apex = c + lam * (tip[:2] - c)
+        if _inside(apex, ring[:, :2]) and _inside(apex, q1[:, :2]):
+            break
+    else:
+        return None
+    tip = np.r_[apex, tip[2]]
+    q2 = np.c_[tip[:2] + 0.5 * (q1[:, :2] - tip[:2]), np.full(len(ring), tip[2])]
+    return q1, q2, np.repeat(tip[None], len(ring), axis=0)
+
+
+def _inside(p, poly):
+    """Point in polygon (even-odd)."""
+    x, y = poly[:, 0], poly[:, 1]
+    x2, y2 = np.roll(x, -1), np.roll(y, -1)
+    cross = (y > p[1]) != (y2 > p[1])
+    xs = x + (p[1] - y) * (x2 - x) / np.where(y2 != y, y2 - y, 1.0)
+    return bool(np.count_nonzero(cross & (xs > p[0])) % 2)
+
+
+def close_ends(net, heel, toe):
+    """The net closed on the heel point and the toe tip by a Bezier span at each end
+    (_cap_rows), joined with G1 (a knot of multiplicity degree_v): the surface itself
+    reaches the last's ends, and the solid needs no flat caps (which stood 1-3 mm inside
+    the heel point and the toe tip).  An end whose point is not inside its ring stays
+    open for planar capping, as before."""
+    if net.degree_v != 3:
+        return net
+    poles = net.poles
+    knots = np.repeat(net.v_knots, net.v_mults)
+    capped = [False, False]
+    head = _cap_rows(poles[0], poles[1], np.asarray(heel, float))
+    tail = _cap_rows(poles[-1], poles[-2], np.asarray(toe, float))
+    if head is not None:
+        q1, q2, q3 = head
+        poles = np.concatenate([q3[None], q2[None], q1[None], poles])
+        gap = abs(float(heel[2]) - knots[0])
+        knots = np.r_[[knots[0] - gap] * 4, knots[1:]]        # start mult 4 -> 3 + a new 4
+        capped[0] = True
+    if tail is not None:
+        q1, q2, q3 = tail
+        poles = np.concatenate([poles, q1[None], q2[None], q3[None]])
+        gap = abs(float(toe[2]) - knots[-1])
+        knots = np.r_[knots[:-1], [knots[-1] + gap] * 4]
+        capped[1] = True
+    v_unique, v_mults = np.unique(knots, return_counts=True)
+    z_range = (float(poles[0, :, 2].min()), float(poles[-1, :, 2].max()))
+    return SkinNet(poles, net.u_knots, v_unique, v_mults, net.degree_u, net.degree_v,
+                   net.max_v_deviation, z_range, tuple(capped))
 
 
 def _feasible_knots(inner, z, degree):

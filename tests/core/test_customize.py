@@ -31,6 +31,12 @@ def hv(standard):
     return customize(HV, "running", last=standard)
 
 
+@pytest.fixture(scope="module")
+def normal():
+    """The normal sample foot on the standard last the database picks for it."""
+    return customize(os.path.join(SAMPLES, "foot_right.stl"), "running")
+
+
 def _sample(c, n=360):
     return c.evaluate(c.knots[0] + c.period * np.arange(n) / n)[:, :2]
 
@@ -52,17 +58,23 @@ def test_result_and_report_shape(hv):
     assert len(hv.modified_sections) == len(hv.scaled_sections) == len(hv.standard_last.sections)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 4 open: ball girth 2.7 mm and last-bottom length "
-                   "11 mm off their targets on the HV sample since the last model's latest changes")
-def test_girths_meet_their_targets(hv):
-    """Measured on the custom last's mesh with core/measure.py.  The goal is 0.5 mm; the
-    loop gets most targets there, but 4.2's room answers a change of the scaled last in
-    steps (constraints come and go), which leaves up to about 1.5 mm on some feet."""
+TARGET_TOL_MM = 0.5      # issue 4: every targeted measurement within 0.5 mm of its target
+TARGETED = GIRTHS + ("ball_width", "heel_width", "last_bottom_length")
+
+
+def test_targets_met_on_the_hallux_valgus_foot(hv):
+    """Measured on the custom last's mesh with core/measure.py, through the foot's joints:
+    the bunion's room (4.2) must not spoil the ball girth (it keeps its sections'
+    perimeters) and the loop corrects what 4.1's sectional girths miss."""
     rep = hv.report
-    dev = [abs(rep["last"][k] - rep["targets"][k]) for k in GIRTHS + ("ball_width", "heel_width")]
-    assert np.median(dev) <= 0.5
-    for k in GIRTHS + ("ball_width", "heel_width"):
-        assert abs(rep["last"][k] - rep["targets"][k]) <= 1.5, (k, rep["last"][k], rep["targets"][k])
+    for k in TARGETED:
+        assert abs(rep["last"][k] - rep["targets"][k]) <= TARGET_TOL_MM, (k, rep["last"][k], rep["targets"][k])
+
+
+def test_targets_met_on_the_normal_foot(normal):
+    rep = normal.report
+    for k in TARGETED:
+        assert abs(rep["last"][k] - rep["targets"][k]) <= TARGET_TOL_MM, (k, rep["last"][k], rep["targets"][k])
 
 
 def test_bunion_gets_room(hv):

@@ -83,3 +83,17 @@ def test_bad_sections_refused(points, message):
     with pytest.raises(FitError, match=message) as info:
         fit_closed_section(points, where="foot.stl: section z=12.0 mm")
     assert "foot.stl" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_no_knots_crowd_and_no_swing_between_points():
+    """Knots keep MIN_GAP_FRACTION of a data spacing apart (OCCT refuses closer ones), and
+    between the data points the curve stays by its chords (no spike where a span holds
+    too few points)."""
+    from LastWorkbench.core.fit import MIN_GAP_FRACTION
+    rng = np.random.default_rng(7)
+    pts = superellipse(720) + rng.normal(0, 0.05, (720, 2))
+    pts[100:104] += [0.8, 0.0]                 # a burr: refinement crowds here
+    r = fit_closed_section(pts, 0.02)
+    spacing = np.median(np.linalg.norm(np.diff(pts, axis=0), axis=1))
+    assert np.diff(r.curve.knots).min() >= 0.9 * MIN_GAP_FRACTION * spacing
+    assert r.max_between <= max(2.0 * r.max_deviation, 0.1) + 0.05

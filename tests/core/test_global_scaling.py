@@ -146,3 +146,19 @@ def test_foot_too_short_for_the_last():
     fz2 = {k: v * 0.01 for k, v in fz.items()}
     with pytest.raises(LastWBError):
         global_scaling(last, FootSections(fit), fz2, L * 0.01, deltas={})
+
+
+def test_refit_holds_a_tiny_knot_span():
+    """A standard section with knots 0.01 mm apart refits without a spike: every span gets
+    its own samples (evenly spaced samples over the period left such spans empty once,
+    and a pole held by nothing shot 200 mm out)."""
+    from LastWorkbench.core.global_scaling import refit_transformed
+    base = fit_closed_section(ellipse(), 0.02).curve
+    k = base.knots.copy()
+    tiny = np.sort(np.r_[k, k[3] + 0.01, k[3] + 0.02, k[3] + 0.03])
+    c = ClosedNurbs(fit_closed_section(ellipse(), 0.02).curve.evaluate(
+        tiny[:-1] + 0.5 * np.diff(tiny))[:, :2], tiny, 3)
+    new, dev = refit_transformed(c, lambda p: 1.02 * p)
+    assert dev < 0.01
+    dense = new.sample(4000)
+    assert np.abs(dense).max() < 1.02 * 55.0

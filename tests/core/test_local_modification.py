@@ -77,3 +77,22 @@ def test_no_constraints_no_change(section):
     m = modify_section(section, [])
     assert m.curve is section and m.energy == 0.0
     assert strain_energy_change(section, section) == 0.0
+
+
+@pytest.mark.parametrize("use_weights", [False, True])
+def test_keep_length_takes_the_bump_back_elsewhere(section, use_weights):
+    from LastWorkbench.core.local_modification import LENGTH_TOL, section_length
+    cons = bunion(section)
+    free = modify_section(section, cons, use_weights=use_weights)
+    kept = modify_section(section, cons, use_weights=use_weights, keep_length=True)
+    L0 = section_length(section)
+    assert section_length(free.curve) > L0 + 0.5          # the bump alone lengthens the girth
+    assert abs(section_length(kept.curve) - L0) <= LENGTH_TOL
+    assert kept.residual < 1e-6                            # the point constraint still holds
+    # the length comes back from the rest of the section (it moves in), not from the bump
+    u = section.knots[0] + section.period * np.arange(2000) / 2000
+    far = np.abs(np.angle(np.exp(2j * np.pi * (u - cons[0].u) / section.period))) > np.pi / 2
+    n0 = section.evaluate(u, 1)
+    normal = np.c_[n0[:, 1], -n0[:, 0]] / np.linalg.norm(n0, axis=1)[:, None]
+    inward = -np.sum((kept.curve.evaluate(u) - section.evaluate(u)) * normal, axis=1)
+    assert np.median(inward[far]) > 0.05

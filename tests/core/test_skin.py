@@ -71,3 +71,29 @@ def test_worst_row_at_the_toe_end_gets_knots():
     grid[-1, :, :2] *= 0.3
     net = skin(grid, v_tolerance=0.1)
     assert net.max_v_deviation < 1.0
+
+
+def test_ends_close_on_the_end_points():
+    """skin(ends=...) closes the net on the heel and toe points: the end rows are the
+    points themselves (degenerate), the rows before them lie in the plane across the
+    axis through the point (a rounded end), and the cap joins the net with G1."""
+    curves = ellipsoid_sections()
+    z = np.array([c.poles[0, 2] for c in curves])
+    axis = common_axis(z, np.array([section_centroid(c)[:2] for c in curves]))
+    grid = shape_point_grid(curves, axis)
+    heel, toe = np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 260.0])
+    open_net = skin(grid, v_tolerance=0.05)
+    net = skin(grid, v_tolerance=0.05, ends=(heel, toe))
+    assert net.capped == (True, True)
+    assert len(net.poles) == len(open_net.poles) + 6
+    assert np.allclose(net.poles[0], heel) and np.allclose(net.poles[-1], toe)
+    assert np.allclose(net.poles[1, :, 2], heel[2]) and np.allclose(net.poles[-2, :, 2], toe[2])
+    # G1: the cap's first inner row continues the net's end tangent
+    for a, b, c in ((net.poles[-5], net.poles[-4], net.poles[-3]), (net.poles[4], net.poles[3], net.poles[2])):
+        t0, t1 = b - a, c - b
+        cos = np.sum(t0 * t1, axis=1) / np.linalg.norm(t0, axis=1) / np.linalg.norm(t1, axis=1)
+        assert cos.min() > 1 - 1e-9
+    t = np.repeat(net.v_knots, net.v_mults)
+    assert t[0] == pytest.approx(0.0) and t[-1] == pytest.approx(260.0)
+    # the knot at each join has multiplicity degree (C0 in parameter, G1 by the poles)
+    assert net.v_mults[1] == 3 and net.v_mults[-2] == 3
