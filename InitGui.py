@@ -12,14 +12,15 @@ _lastwb_icon = os.path.join(_lastwb_package.ICONS, "LastWorkbench.svg")
 
 class LastWorkbench(FreeCADGui.Workbench):
     MenuText = "Last"
-    ToolTip = ("Custom shoe lasts from foot scans: import a scan, fit NURBS cross-sections "
-               "from heel to toe")
+    ToolTip = ("Custom shoe lasts from foot scans: scan or import the foot, fit its sections, "
+               "customize a standard last to it, loft, check the room, export STEP and mill")
     Icon = ""           # set below, from the package's ICONS folder
 
     def Initialize(self):
-        from LastWorkbench.gui import commands
+        from LastWorkbench.gui import commands, preferences
         self.appendToolbar("Last", list(commands.COMMANDS))
         self.appendMenu("&Last", list(commands.COMMANDS))
+        preferences.register()
 
     def Activated(self):
         return

@@ -1,25 +1,29 @@
 """The CustomLast document object: a parametric custom last (paper sections 4.1-4.3).
 
-Linked to the foot scan and, optionally, to a standard last file or database; changing
-ShoeType, an allowance override or the last marks it for recompute, which runs the core
-Customize stage again and replaces the solid.  The report (measurements, targets,
-clearance, timings) is kept as JSON text, plain data that FreeCAD saves.
+Linked to the foot scan, to the StandardLast object it is customized from (Base), and to
+the foot's Fit and Segmentation; changing an allowance override, the StandardLast (its
+ShoeType or LastName) or the foot marks it for recompute, which runs the core Customize
+stage again.  Its Shape is the custom sections after 4.1 scaling and 4.2 local
+modification (periodic Part.BSplineCurve rings, canonical frame, placed onto the scan);
+the LastSolid lofts them.  The report (measurements, targets, clearance, timings) is JSON
+text and the clearance grid is lists: plain data that FreeCAD saves.
+
+Without Base (files of the first version, the CLI), ShoeType and StandardLast (a file or
+a name in the database) are this object's own.
 """
 import json
 
+import numpy as np
+
 import FreeCAD
 
-from LastWorkbench.core.allowances import list_shoe_types
 from LastWorkbench.core.errors import LastWBError
-from LastWorkbench.document.convert import scan_from_object
+from LastWorkbench.document.convert import scan_from_object, sections_compound
 from LastWorkbench.document.feature_base import FeatureProxy, make_feature, prop, result
+from LastWorkbench.document.progress import Progress
+from LastWorkbench.document.standard_last_feature import shoe_types as _shoe_types
 
-
-def _shoe_types():
-    try:
-        return list(list_shoe_types()) or ["running"]
-    except LastWBError:
-        return ["running"]
+CUSTOMIZE_STAGES = 8        # core.customize calls progress(done, 8, stage)
 
 
 class CustomLastFeature(FeatureProxy):
@@ -27,15 +31,27 @@ class CustomLastFeature(FeatureProxy):
 
     PROPERTIES = (
         prop("App::PropertyLink", "Foot", "Customize", "Foot scan: a Mesh or Points object"),
-        prop("App::PropertyEnumeration", "ShoeType", "Customize", "Shoe type: its allowances and style"),
+        prop("App::PropertyLink", "Base", "Customize",
+             "The StandardLast object this last is customized from (its shoe type and last)"),
+        prop("App::PropertyLink", "Fit", "Customize", "The foot's fitted sections (a Fit object)"),
+        prop("App::PropertyLink", "Segmentation", "Customize", "The foot's feature planes"),
+        prop("App::PropertyEnumeration", "ShoeType", "Customize",
+             "Shoe type: its allowances and style (follows Base when Base is set)"),
         prop("App::PropertyString", "StandardLast", "Customize",
-             "Standard last: a last file, or a last's name in the database; empty picks by foot size"),
+             "Without Base: a last file, or a last's name in the database; empty picks by foot size"),
         prop("App::PropertyPath", "LastDatabase", "Customize", "Standard last database folder (empty: bundled)"),
         prop("App::PropertyMap", "Allowances", "Customize",
              "Allowance overrides, rule = value in mm (e.g. toe_allowance = 16, girth_allowance.ball = 2)"),
         result("App::PropertyString", "ChosenLast", "The standard last used, and why"),
         result("App::PropertyString", "Report", "report.json of the last recompute"),
         result("App::PropertyFloat", "MinClearance", "Smallest foot-to-last distance (mm, negative: squeeze)"),
+        result("App::PropertyVectorList", "ClearancePoints",
+               "Shape points of the custom last, canonical frame (sections x angles)"),
+        result("App::PropertyFloatList", "Clearance",
+               "Foot-to-last distance at each shape point (mm, positive: room; nan: no foot)"),
+        result("App::PropertyInteger", "ClearanceAngles", "Shape points per section"),
+        result("App::PropertyVector", "HeelPoint", "The custom last's heel point (canonical frame, mm): its loft closes there"),
+        result("App::PropertyVector", "ToeTip", "The custom last's toe tip (canonical frame, mm): its loft closes there"),
     )
 
     def setup_properties(self, obj):
@@ -43,33 +59,103 @@ class CustomLastFeature(FeatureProxy):
         super().setup_properties(obj)
         if fresh:
             obj.ShoeType = _shoe_types()
+        self._follow_base(obj)
 
-    def execute(self, obj):
-        from LastWorkbench.core.customize import customize
-        from LastWorkbench.document.customize_doc import last_solid
-        if obj.Foot is None:
+    def _follow_base(self, obj):
+        """With a Base, the shoe type and the last are the StandardLast's: read-only here."""
+        if "Base" in obj.PropertiesList:
+            mode = 1 if obj.Base is not None else 0
+            obj.setEditorMode("ShoeType", mode)
+            obj.setEditorMode("StandardLast", mode)
+            obj.setEditorMode("LastDatabase", mode)
+
+    def onChanged(self, obj, prop):
+        if prop == "Base" and "Restore" not in obj.State:
+            self._follow_base(obj)
+
+    def inputs(self, obj):
+        """(foot scan object, shoe type name, last file or name or None, database or None)."""
+        base = obj.Base
+        foot = obj.Foot
+        if foot is None and obj.Segmentation is not None:
+            foot = obj.Segmentation.Source
+        if foot is None and base is not None and base.Segmentation is not None:
+            foot = base.Segmentation.Source
+        if foot is None:
             raise ValueError(f"{obj.Label}: no Foot scan is set")
-        overrides = {}
+        if base is not None:
+            if not base.LastFile:
+                raise LastWBError(obj.Label, f"{base.Label} holds no last yet; recompute it")
+            return foot, base.ShoeType, base.LastFile, None
+        return foot, obj.ShoeType, obj.StandardLast or None, obj.LastDatabase or None
+
+    def overrides(self, obj):
+        out = {}
         for key, value in dict(obj.Allowances).items():
             try:
-                overrides[key] = float(value)
+                out[key] = float(value)
             except ValueError:
                 raise LastWBError(f"{obj.Label}.Allowances", f"{key} = {value!r} is not a number in mm")
+        return out
+
+    def execute(self, obj):
         try:
-            res = customize(scan_from_object(obj.Foot), obj.ShoeType, last=obj.StandardLast or None,
-                            last_db=obj.LastDatabase or None, overrides=overrides or None)
-            solid = last_solid(res)
+            res = run_customize(obj)
         except LastWBError as exc:
             FreeCAD.Console.PrintError(f"Customize: {exc}\n")
             raise
-        obj.Shape = solid
-        # the last is built in the canonical frame; place it onto the scan like the Fit
-        m = FreeCAD.Matrix(*[float(x) for x in res.foot_fit.frame_matrix.ravel()])
-        obj.Placement = obj.Foot.Placement.multiply(FreeCAD.Placement(m.inverse()))
-        obj.ChosenLast = str(res.report.get("standard_last", ""))
-        obj.Report = json.dumps(res.report, default=float)
-        obj.MinClearance = float(res.report.get("clearance", {}).get("min", float("nan")))
+        apply_result(obj, res)
 
 
-def make_custom_last(doc, foot, name="CustomLast", **params):
-    return make_feature(doc, CustomLastFeature, name, {"Foot": foot}, params)
+def run_customize(obj, progress=None):
+    """core.customize for the object's inputs, with FreeCAD's progress bar (and cancel)."""
+    from LastWorkbench.core.customize import customize
+    proxy = obj.Proxy
+    foot, shoe, last, db = proxy.inputs(obj)
+    overrides = proxy.overrides(obj)
+    with Progress("Customize", f"Customizing the last for {foot.Label}", CUSTOMIZE_STAGES) as bar:
+        def step(done, total, name):
+            bar.step(done, total, name)
+            if progress is not None:
+                progress(done, total, name)
+        return customize(scan_from_object(foot), shoe, last=last, last_db=db,
+                         overrides=overrides or None, progress=step)
+
+
+def apply_result(obj, res):
+    """Fill a CustomLast from a CustomizeResult (the task panel computes it first)."""
+    foot, shoe, _, _ = obj.Proxy.inputs(obj)
+    if obj.ShoeType != shoe and shoe in obj.getEnumerationsOfProperty("ShoeType"):
+        obj.ShoeType = shoe
+    obj.Shape = sections_compound(res.modified_sections)
+    # the last is built in the canonical frame; place it onto the scan like the Fit
+    m = FreeCAD.Matrix(*[float(x) for x in np.asarray(res.foot_fit.frame_matrix).ravel()])
+    obj.Placement = foot.Placement.multiply(FreeCAD.Placement(m.inverse()))
+    rep = res.report
+    std = rep.get("standard_last", {})
+    obj.ChosenLast = f"{std.get('source', '')}: " + "; ".join(std.get("reasons", []))
+    obj.Report = json.dumps(rep, default=float)
+    obj.MinClearance = float(rep.get("clearance", {}).get("min") or float("nan"))
+    lm = (res.custom_last.metadata.get("landmarks", {}) if res.custom_last is not None else {})
+    if "heel_point" in lm and "toe_tip" in lm:
+        obj.HeelPoint = FreeCAD.Vector(*[float(c) for c in lm["heel_point"]])
+        obj.ToeTip = FreeCAD.Vector(*[float(c) for c in lm["toe_tip"]])
+    if res.grid is not None and res.clearance is not None:
+        grid = np.asarray(res.grid, float)
+        obj.ClearanceAngles = int(grid.shape[1])
+        obj.ClearancePoints = [FreeCAD.Vector(*p) for p in grid.reshape(-1, 3).tolist()]
+        obj.Clearance = [float(c) for c in np.asarray(res.clearance, float).ravel()]
+
+
+def report(obj):
+    """The CustomLast's report.json as a dict ({} before the first recompute)."""
+    try:
+        return json.loads(obj.Report or "{}")
+    except ValueError:
+        return {}
+
+
+def make_custom_last(doc, foot, name="CustomLast", base=None, fit=None, segmentation=None, **params):
+    links = {"Foot": foot, "Base": base, "Fit": fit, "Segmentation": segmentation}
+    return make_feature(doc, CustomLastFeature, name, links, params,
+                        "LastWorkbench.gui.view_providers:ViewProviderCustomLast")

@@ -12,6 +12,8 @@ import Part
 
 from LastWorkbench.core.atomic import atomic_path
 from LastWorkbench.core.errors import LastWBError
+from LastWorkbench.document.feature_base import (FeatureProxy, make_feature, periodic_curves,
+                                                 prop, result)
 
 
 def net_surface(net):
@@ -27,11 +29,14 @@ def net_surface(net):
 def solid_from_net(net, where="last"):
     surface = net_surface(net)
     face = Part.Face(surface)
-    # the caps share the face's own closed boundary edges (heel and toe ends), so the
-    # shell is closed by topology, not by tolerance
-    ends = [e for e in face.Edges if e.isClosed()]
-    if len(ends) != 2:
-        raise LastWBError(where, f"the skinned surface has {len(ends)} closed boundaries, expected 2")
+    # an end the net closes itself (skin.close_ends: a degenerate pole row at the heel
+    # point or the toe tip) is a degenerate edge; the other ends get planar caps that
+    # share the face's own closed boundary edges, so the shell is closed by topology
+    ends = [e for e in face.Edges if e.isClosed() and not e.Degenerated
+            and not e.isSeam(face)]
+    expected = 2 - sum(bool(c) for c in getattr(net, "capped", (False, False)))
+    if len(ends) != expected:
+        raise LastWBError(where, f"the skinned surface has {len(ends)} open ends, expected {expected}")
     caps = [Part.Face(Part.Wire([e])) for e in ends]
     shell = Part.Shell([face] + caps)
     shell.fix(1e-7, 1e-7, 1e-7)     # orients the caps consistently with the surface
@@ -65,3 +70,66 @@ def export_step(shape, path):
 def read_step_volume(path):
     shape = Part.read(path)
     return shape, shape.Volume
+
+
+# ------------------------------------------------------------------ from sections
+
+def skin_sections(curves, ends=None):
+    """The 4.3 control net of closed sections (ClosedNurbs, heel to toe), as Customize
+    skins them (core.customize.skin_sections), closed on ends = (heel point, toe tip)
+    when given."""
+    from LastWorkbench.core.customize import skin_sections as core_skin
+    if len(curves) < 4:
+        raise LastWBError("last", f"{len(curves)} sections are too few to skin (at least 4)")
+    return core_skin(curves, ends)
+
+
+def solid_from_sections(curves, where="last", ends=None):
+    return solid_from_net(skin_sections(curves, ends), where)
+
+
+class LastSolidFeature(FeatureProxy):
+    """Proxy of a LastSolid object (module/class names are stored in files: keep them).
+
+    The capped loft of a last's sections: the solid Loft makes, ExportStep writes and the
+    toolpath mills.  Base is a CustomLast (or a StandardLast, or a Fit)."""
+
+    PROPERTIES = (
+        prop("App::PropertyLink", "Base", "Last solid", "The last whose sections are lofted (a CustomLast)"),
+        result("App::PropertyFloat", "Volume", "Volume of the solid (mm3)"),
+        result("App::PropertyFloat", "MaxVDeviation", "Largest distance of a shape point from its V curve (mm)"),
+        result("App::PropertyInteger", "SectionCount", "Sections lofted"),
+    )
+
+    def execute(self, obj):
+        if obj.Base is None:
+            raise ValueError(f"{obj.Label}: no Base last is set")
+        curves = periodic_curves(obj.Base)
+        ends = None
+        heel, toe = getattr(obj.Base, "HeelPoint", None), getattr(obj.Base, "ToeTip", None)
+        if heel is not None and toe is not None and (heel - toe).Length > 1.0:
+            ends = (np.array([heel.x, heel.y, heel.z]), np.array([toe.x, toe.y, toe.z]))
+        try:
+            net = skin_sections(curves, ends)
+            solid = solid_from_net(net, where=obj.Label)
+        except LastWBError as exc:
+            FreeCAD.Console.PrintError(f"Loft: {exc}\n")
+            raise
+        obj.Shape = solid
+        obj.Placement = obj.Base.Placement
+        obj.Volume = float(solid.Volume)
+        obj.MaxVDeviation = float(net.max_v_deviation)
+        obj.SectionCount = len(curves)
+
+
+def make_last_solid(doc, base, name="LastSolid", **params):
+    return make_feature(doc, LastSolidFeature, name, {"Base": base}, params,
+                        "LastWorkbench.gui.view_providers:ViewProviderLastSolid")
+
+
+def canonical_solid(obj):
+    """A LastSolid's solid in the last's own frame (heel to toe along +Z, +Y up), the frame
+    `lastwb customize` writes last.step in and the CAM works in."""
+    solid = obj.Shape.copy()
+    solid.Placement = FreeCAD.Placement()
+    return solid

@@ -48,3 +48,26 @@ def make_measure_sheet(doc, columns, name="Measurements"):
                 sheet.set(f"{letters[j]}{i}", f"{value:.1f}")
     doc.recompute()
     return sheet
+
+
+def last_columns(report=None, standard_measures=None):
+    """The columns after the foot's, from a CustomLast's report (and a StandardLast's
+    measures when there is no report yet): allowance, target, standard last, custom last,
+    custom minus target.  The allowance is the target minus the foot, as the shoe type's
+    rules made it (FIELD.md)."""
+    rep = report or {}
+    foot = _numbers(rep.get("foot"))
+    targets = _numbers(rep.get("targets"))
+    std = _numbers(rep.get("standard_last_measures")) or _numbers(standard_measures)
+    last = _numbers(rep.get("last"))
+    cols = []
+    if targets:
+        cols.append(("Allowance", {k: v - foot[k] for k, v in targets.items() if k in foot}))
+        cols.append(("Target", targets))
+    if std:
+        cols.append(("Standard last", std))
+    if last:
+        cols.append(("Custom last", last))
+        if targets:
+            cols.append(("Custom - target", {k: last[k] - v for k, v in targets.items() if k in last}))
+    return cols

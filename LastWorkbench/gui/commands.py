@@ -41,6 +41,32 @@ def report_error(exc, where="Last"):
 
 # ------------------------------------------------------------------ scans in a document
 
+def is_proxy(obj, class_name):
+    return type(getattr(obj, "Proxy", None)).__name__ == class_name
+
+
+def foot_of(obj):
+    """The foot scan an object of the chain was made from, or None."""
+    for _ in range(6):
+        if obj is None:
+            return None
+        if is_scan(obj, quick=True):
+            return obj
+        nxt = None
+        for link in ("Foot", "Source", "Segmentation", "Base", "Last"):
+            target = getattr(obj, link, None) if link in getattr(obj, "PropertiesList", ()) else None
+            if target is not None:
+                nxt = target
+                break
+        obj = nxt
+    return None
+
+
+def is_pipeline_object(obj):
+    from LastWorkbench.document.feature_base import FeatureProxy
+    return isinstance(getattr(obj, "Proxy", None), FeatureProxy)
+
+
 def is_fit(obj):
     proxy = getattr(obj, "Proxy", None)
     return type(proxy).__name__ == "FitFeature"
@@ -58,7 +84,7 @@ def is_scan(obj, quick=False):
     """
     if obj is None or not any(obj.isDerivedFrom(t) for t in SCAN_TYPES):
         return False
-    if is_fit(obj) or is_segmentation(obj):
+    if is_pipeline_object(obj):     # a Fit, Segmentation, last, solid or clearance map
         return False
     if obj.isDerivedFrom("Part::Feature") and not quick:
         shape = obj.Shape
@@ -217,11 +243,19 @@ def measure_columns(doc, scan):
     from LastWorkbench.core.measure import measure_foot
     from LastWorkbench.core.segment import segment_scan
     from LastWorkbench.document.convert import scan_from_object
+    from LastWorkbench.document.custom_last_feature import report
+    from LastWorkbench.document.measure_sheet import last_columns
     seg = segment_scan(scan_from_object(scan))
     foot = measure_foot(seg.vertices, seg.faces, features=seg, where=scan.Label)
     for note in list(seg.notes) + list(foot.notes):
         FreeCAD.Console.PrintLog(f"Last: {scan.Label}: {note}\n")
-    return [("Foot", foot)]
+    customs = [o for o in doc.Objects if is_proxy(o, "CustomLastFeature") and o.Report
+               and foot_of(o) is not None and foot_of(o).Name == scan.Name]
+    standards = [o for o in doc.Objects if is_proxy(o, "StandardLastFeature")
+                 and foot_of(o) is not None and foot_of(o).Name == scan.Name]
+    rep = report(customs[-1]) if customs else {}
+    std = dict(standards[-1].Measures) if standards else None
+    return [("Foot", foot)] + last_columns(rep, {k: float(v) for k, v in (std or {}).items()})
 
 
 def run_measure(doc, source):
@@ -382,9 +416,14 @@ class MeasureCommand(NeedsScan):
         FreeCADGui.Selection.addSelection(sheet)
 
 
-COMMANDS = ["Last_Import", "Last_Fit", "Last_Segment", "Last_Measure"]
+# toolbar and menu order: the pipeline from the scanner to the mill, then the checks
+COMMANDS = ["Last_Scan", "Last_Import", "Last_Segment", "Last_Fit", "Last_Customize", "Last_Loft",
+            "Last_ExportStep", "Last_Toolpath", "Last_Measure", "Last_Clearance"]
 
 FreeCADGui.addCommand("Last_Import", ImportCommand())
 FreeCADGui.addCommand("Last_Fit", FitCommand())
 FreeCADGui.addCommand("Last_Segment", SegmentCommand())
 FreeCADGui.addCommand("Last_Measure", MeasureCommand())
+
+# the other commands live in their own modules (Draft style); they register themselves
+from LastWorkbench.gui import command_pipeline, command_scan  # noqa: E402,F401

@@ -10,24 +10,10 @@ from PySide import QtCore, QtGui
 from LastWorkbench.core.errors import LastWBError
 from LastWorkbench.document.fit_feature import PARAMETRIZATIONS, UNITS
 from LastWorkbench.gui.commands import icon, refit, report_error, run_fit
+from LastWorkbench.gui.qt import as_int as _as_int, enum as _enum
 
 DEFAULTS = {"Tolerance": 0.05, "Spacing": 2.0, "Degree": 3, "Units": "auto",
             "Parametrization": "chord"}
-
-
-def _enum(owner, group, name):
-    """A Qt enum value by its scoped name (PySide6) or its old flat name (PySide2)."""
-    scoped = getattr(owner, group, None)
-    if scoped is not None and hasattr(scoped, name):
-        return getattr(scoped, name)
-    return getattr(owner, name)
-
-
-def _as_int(flag):
-    try:
-        return int(flag)
-    except TypeError:       # PySide6 enum.Flag
-        return flag.value
 
 
 def _spin(value, low, high, step, decimals, suffix, tip):
@@ -49,6 +35,10 @@ class TaskFit:
         self.source = source
         self.fit = fit
         values = dict(DEFAULTS)
+        from LastWorkbench.gui.commands import PREFS
+        params = FreeCAD.ParamGet(PREFS)
+        values["Tolerance"] = params.GetFloat("FitTolerance", DEFAULTS["Tolerance"])
+        values["Spacing"] = params.GetFloat("FitSpacing", DEFAULTS["Spacing"])
         if fit is not None:
             values.update(Tolerance=fit.Tolerance.Value, Spacing=fit.Spacing.Value,
                           Degree=fit.Degree, Units=fit.Units,

@@ -203,14 +203,19 @@ def plane_label_positions(obj):
     return out
 
 
-def _labels_node(root):
+def _child_named(root, name):
+    """The child of a Coin group with this node name, or None."""
     if root is None:
         return None
     for i in range(root.getNumChildren()):
         child = root.getChild(i)
-        if child.getName().getString() == LABELS_NODE_NAME:
+        if child.getName().getString() == name:
             return child
     return None
+
+
+def _labels_node(root):
+    return _child_named(root, LABELS_NODE_NAME)
 
 
 def label_strings(vobj):
@@ -336,3 +341,303 @@ class ViewProviderSegmentation(StatelessViewProvider):
     def onDelete(self, vobj, subelements):
         return True
 
+
+
+# ------------------------------------------------------------------ the last objects
+
+STANDARD_LAST_COLOR = (0.72, 0.72, 0.72)   # the database's last: neutral grey, see-through
+STANDARD_LAST_TRANSPARENCY = 70
+CUSTOM_LINE_COLOR = (0.0, 0.35, 1.0)       # the custom sections: the Fit's blue
+LAST_SOLID_COLOR = (0.85, 0.62, 0.36)      # beech: the colour of a turned last
+CUSTOM_LINE_WIDTH = 2.0
+
+
+class _SimpleViewProvider(StatelessViewProvider):
+    """Icon, default colours on creation (a reopened file keeps its own), no children."""
+    ICON = "LastWorkbench.svg"
+
+    def __init__(self, vobj):
+        vobj.Proxy = self
+        self.Object = vobj.Object
+
+    def attach(self, vobj):
+        self.Object = vobj.Object
+        self.ViewObject = vobj
+        if not getattr(vobj.Object.Document, "Restoring", False):
+            self.set_defaults(vobj)
+
+    def set_defaults(self, vobj):
+        return
+
+    def getIcon(self):
+        return os.path.join(ICONS, self.ICON)
+
+    def claimChildren(self):
+        return []
+
+    def updateData(self, obj, prop):
+        return
+
+    def onChanged(self, vobj, prop):
+        return
+
+    def onDelete(self, vobj, subelements):
+        return True
+
+
+class ViewProviderStandardLast(_SimpleViewProvider):
+    """The standard last: a see-through grey solid with its section rings."""
+    ICON = "Last_StandardLast.svg"
+
+    def set_defaults(self, vobj):
+        vobj.ShapeColor = STANDARD_LAST_COLOR
+        vobj.LineColor = (0.45, 0.45, 0.45)
+        vobj.PointColor = (0.45, 0.45, 0.45)
+        vobj.Transparency = STANDARD_LAST_TRANSPARENCY
+        vobj.LineWidth = 1.0
+
+
+class ViewProviderCustomLast(_SimpleViewProvider):
+    """The custom last's sections: blue rings, like the Fit's."""
+    ICON = "Last_CustomLast.svg"
+
+    def set_defaults(self, vobj):
+        vobj.LineColor = CUSTOM_LINE_COLOR
+        vobj.PointColor = CUSTOM_LINE_COLOR
+        vobj.LineWidth = CUSTOM_LINE_WIDTH
+
+
+class ViewProviderLastSolid(_SimpleViewProvider):
+    """The capped loft: an opaque beech-coloured solid."""
+    ICON = "Last_LastSolid.svg"
+
+    def set_defaults(self, vobj):
+        vobj.ShapeColor = LAST_SOLID_COLOR
+        vobj.LineColor = (0.45, 0.3, 0.15)
+        vobj.PointColor = (0.45, 0.3, 0.15)
+
+
+# ------------------------------------------------------------------ clearance map
+
+CLEARANCE_MODE = "Clearance"
+LEGEND_NODE_NAME = "LastWB_ClearanceLegend"
+LEGEND_FONT_SIZE = 16.0
+# the colour bar in the view's normalized coordinates ([-1, 1] both ways, any aspect)
+LEGEND_X = (0.86, 0.92)
+LEGEND_Y = (-0.55, 0.55)
+
+
+def _legend_node(root):
+    return _child_named(root, LEGEND_NODE_NAME)
+
+
+def legend_texts(vobj):
+    """The legend's label strings (tests read them)."""
+    node = _legend_node(getattr(vobj, "RootNode", None))
+    out = []
+    if node is None:
+        return out
+    from pivy import coin
+    search = coin.SoSearchAction()
+    search.setType(coin.SoText2.getClassTypeId())
+    search.setInterest(coin.SoSearchAction.ALL)
+    search.apply(node)
+    paths = search.getPaths()
+    for i in range(paths.getLength()):
+        text = paths[i].getTail()
+        value = text.string.getValues()[0]
+        out.append(value.getString() if hasattr(value, "getString") else str(value))
+    return out
+
+
+def build_legend(low=None, high=None, title="Foot-to-last room"):
+    """A colour bar with labels, drawn over the model in a fixed place of the view: its own
+    orthographic camera inside an SoAnnotation (drawn last, no depth test)."""
+    from pivy import coin
+    from LastWorkbench.document.clearance_map import legend_stops
+    stops = legend_stops(low, high)
+    ann = coin.SoAnnotation()
+    ann.setName(LEGEND_NODE_NAME)
+    pick = coin.SoPickStyle()
+    pick.style.setValue(coin.SoPickStyle.UNPICKABLE)
+    ann.addChild(pick)
+    ann.addChild(coin.SoResetTransform())
+    cam = coin.SoOrthographicCamera()
+    cam.viewportMapping.setValue(coin.SoCamera.LEAVE_ALONE)
+    cam.position.setValue(0.0, 0.0, 5.0)
+    cam.height.setValue(2.0)
+    cam.nearDistance.setValue(1.0)
+    cam.farDistance.setValue(10.0)
+    ann.addChild(cam)
+    light = coin.SoLightModel()
+    light.model.setValue(coin.SoLightModel.BASE_COLOR)
+    ann.addChild(light)
+    # the bar: one quad per interval, colours interpolated by Coin between the stops
+    x0, x1 = LEGEND_X
+    y0, y1 = LEGEND_Y
+    n = len(stops)
+    ys = [y0 + (y1 - y0) * i / (n - 1) for i in range(n)]
+    coords = coin.SoCoordinate3()
+    pts = []
+    for y in ys:
+        pts += [(x0, y, 0.0), (x1, y, 0.0)]
+    coords.point.setValues(0, len(pts), pts)
+    mat = coin.SoMaterial()
+    colours = []
+    for _, rgb, _ in stops:
+        colours += [rgb, rgb]
+    mat.diffuseColor.setValues(0, len(colours), colours)
+    bind = coin.SoMaterialBinding()
+    bind.value.setValue(coin.SoMaterialBinding.PER_VERTEX_INDEXED)
+    faces = coin.SoIndexedFaceSet()
+    idx = []
+    for i in range(n - 1):
+        idx += [2 * i, 2 * i + 1, 2 * i + 3, 2 * i + 2, -1]
+    faces.coordIndex.setValues(0, len(idx), idx)
+    faces.materialIndex.setValues(0, len(idx), idx)
+    for node in (coords, mat, bind, faces):
+        ann.addChild(node)
+    # labels left of the bar, and the title above it
+    bind2 = coin.SoMaterialBinding()
+    bind2.value.setValue(coin.SoMaterialBinding.OVERALL)
+    ann.addChild(bind2)
+    colour = coin.SoBaseColor()
+    colour.rgb.setValue(0.1, 0.1, 0.1)
+    ann.addChild(colour)
+    font = coin.SoFont()
+    font.name.setValue(LABEL_FONT)
+    font.size.setValue(LEGEND_FONT_SIZE)
+    ann.addChild(font)
+    for (mm, _, label), y in zip(stops, ys):
+        sep = coin.SoSeparator()
+        move = coin.SoTranslation()
+        move.translation.setValue(x0 - 0.015, y - 0.012, 0.0)
+        text = coin.SoText2()
+        text.string.setValue(label)
+        text.justification.setValue(coin.SoText2.RIGHT)
+        sep.addChild(move)
+        sep.addChild(text)
+        ann.addChild(sep)
+    sep = coin.SoSeparator()
+    move = coin.SoTranslation()
+    move.translation.setValue(x1, y1 + 0.07, 0.0)
+    text = coin.SoText2()
+    text.string.setValue(title)
+    text.justification.setValue(coin.SoText2.RIGHT)
+    sep.addChild(move)
+    sep.addChild(text)
+    ann.addChild(sep)
+    return ann
+
+
+class ViewProviderClearanceMap(StatelessViewProvider):
+    """The clearance map: the last's shape-point mesh with one colour per vertex (Coin's
+    per-vertex material binding, the same on every FreeCAD), and a colour-bar legend."""
+
+    def __init__(self, vobj):
+        vobj.Proxy = self
+        self.Object = vobj.Object
+
+    def attach(self, vobj):
+        from pivy import coin
+        self.Object = vobj.Object
+        self.ViewObject = vobj
+        self.coords = coin.SoCoordinate3()
+        self.material = coin.SoMaterial()
+        self.faces = coin.SoIndexedFaceSet()
+        self.mode = coin.SoSeparator()
+        bind = coin.SoMaterialBinding()
+        bind.value.setValue(coin.SoMaterialBinding.PER_VERTEX_INDEXED)
+        hints = coin.SoShapeHints()
+        hints.vertexOrdering.setValue(coin.SoShapeHints.COUNTERCLOCKWISE)
+        hints.shapeType.setValue(coin.SoShapeHints.UNKNOWN_SHAPE_TYPE)   # open at the ends: light both sides
+        hints.creaseAngle.setValue(1.2)
+        for node in (hints, self.coords, self.material, bind, self.faces):
+            self.mode.addChild(node)
+        vobj.addDisplayMode(self.mode, CLEARANCE_MODE)
+        self._build(vobj.Object)
+
+    def _build(self, obj):
+        import numpy as np
+        coords = getattr(self, "coords", None)
+        if coords is None:
+            return
+        try:
+            # the mesh as built: the view provider's transform node applies the Placement
+            # (Topology would apply it a second time)
+            mesh = obj.Mesh.copy()
+            mesh.Placement = FreeCAD.Placement()
+            pts, facets = mesh.Topology
+            colours = list(obj.VertexColors)
+        except Exception:
+            return
+        pts = [tuple(p) for p in pts]
+        if not pts or len(colours) != len(pts):
+            coords.point.setNum(0)
+            self.faces.coordIndex.setNum(0)
+            return
+        idx = np.c_[np.asarray(facets, np.int64), -np.ones(len(facets), np.int64)].ravel().tolist()
+        coords.point.setValues(0, len(pts), pts)
+        coords.point.setNum(len(pts))
+        self.material.diffuseColor.setValues(0, len(colours), [tuple(c)[:3] for c in colours])
+        self.material.diffuseColor.setNum(len(colours))
+        self.faces.coordIndex.setValues(0, len(idx), idx)
+        self.faces.coordIndex.setNum(len(idx))
+        self.faces.materialIndex.setValues(0, len(idx), idx)
+        self.faces.materialIndex.setNum(len(idx))
+        self._legend(obj)
+
+    def _legend(self, obj):
+        vobj = getattr(self, "ViewObject", None)
+        root = getattr(vobj, "RootNode", None)
+        if root is None:
+            return
+        old = _legend_node(root)
+        if old is not None:
+            root.removeChild(old)
+        try:
+            low, high = -obj.Low.Value, obj.High.Value
+        except Exception:
+            low = high = None
+        legend = build_legend(low, high)
+        switch_on = bool(vobj.Visibility)
+        from pivy import coin
+        switch = coin.SoSwitch()
+        switch.setName(LEGEND_NODE_NAME)
+        switch.addChild(legend)
+        switch.whichChild.setValue(0 if switch_on else -1)
+        root.addChild(switch)
+
+    # -- FreeCAD's calls
+    def getDisplayModes(self, vobj):
+        return [CLEARANCE_MODE]
+
+    def getDefaultDisplayMode(self):
+        return CLEARANCE_MODE
+
+    def setDisplayMode(self, mode):
+        return mode
+
+    def getIcon(self):
+        return os.path.join(ICONS, "Last_Clearance.svg")
+
+    def claimChildren(self):
+        return []
+
+    def updateData(self, obj, prop):
+        if prop in ("Mesh", "VertexColors"):
+            self._build(obj)
+
+    def onChanged(self, vobj, prop):
+        if prop == "Visibility":
+            node = _legend_node(getattr(vobj, "RootNode", None))
+            if node is not None:
+                node.whichChild.setValue(0 if vobj.Visibility else -1)
+
+    def finishRestoring(self):
+        vobj = getattr(self, "ViewObject", None)
+        if vobj is not None:
+            self._build(vobj.Object)
+
+    def onDelete(self, vobj, subelements):
+        return True

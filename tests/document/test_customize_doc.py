@@ -10,7 +10,7 @@ FOOT = os.path.join(SAMPLES, "foot_right.stl")
 
 
 @pytest.fixture(scope="module")
-def customized(freecad, tmp_path_factory):
+def customized(freecad, tmp_path_factory, customize_memo):
     from LastWorkbench.core.customize import customize
     from LastWorkbench.document.customize_doc import write_outputs
     out = tmp_path_factory.mktemp("custom")
@@ -27,10 +27,13 @@ def test_step_re_reads_to_the_same_solid(customized, freecad):
     assert again.isValid() and len(again.Solids) == 1
     assert again.Volume == pytest.approx(facts["volume_mm3"], rel=1e-3)
     box = again.BoundBox
-    # the solid is capped flat at its first and last sections, 1-3 mm inside the heel
-    # point and the toe end that the stick length measures (issue 4: close the ends)
+    # the surface itself closes on the heel point and the toe tip (skin.close_ends): the
+    # solid is as long as the stick length the report measures, and one face with two
+    # degenerate ends, no flat caps
     stick = result.report["last"]["stick_length"]
-    assert stick - 6.0 <= box.ZLength <= stick + 0.5
+    assert box.ZLength == pytest.approx(stick, abs=0.3)
+    assert len(again.Faces) == 1
+    assert sum(e.Degenerated for e in again.Faces[0].Edges) == 2
 
 
 def test_fcstd_holds_native_objects(customized, freecad):
@@ -48,22 +51,29 @@ def test_fcstd_holds_native_objects(customized, freecad):
         freecad.closeDocument(doc.Name)
 
 
-def test_custom_last_object_recomputes_on_shoe_type(freecad):
+def test_custom_last_without_base_recomputes_on_shoe_type(freecad, customize_memo):
+    """A CustomLast of the first version (no StandardLast object): its own ShoeType picks
+    the last; changing it recomputes.  The chain with a StandardLast is in
+    test_pipeline_objects.py."""
     from LastWorkbench.document.custom_last_feature import make_custom_last
+    from LastWorkbench.document.last_solid import solid_from_sections
+    from LastWorkbench.document.feature_base import periodic_curves
     from LastWorkbench.document.scan_import import import_scan
     doc = freecad.newDocument("TestCustomLast")
     try:
         foot = import_scan(doc, FOOT)
         last = make_custom_last(doc, foot, ShoeType="running")
+        assert last.getEditorMode("ShoeType") == []          # its own, not a Base's
         doc.recompute()
-        assert "Invalid" not in last.State and last.Shape.isValid()
+        assert "Invalid" not in last.State
         first = json.loads(last.Report)
         assert first["shoe_type"]["name"] == "running"
-        vol = last.Shape.Volume
+        vol = solid_from_sections(periodic_curves(last)).Volume
         last.ShoeType = "work_boot"
         assert "Touched" in last.State
         doc.recompute()
         assert json.loads(last.Report)["shoe_type"]["name"] == "work_boot"
-        assert abs(last.Shape.Volume - vol) > 1000.0            # a roomier last, not the same one
+        # a roomier last, not the same one
+        assert abs(solid_from_sections(periodic_curves(last)).Volume - vol) > 1000.0
     finally:
         freecad.closeDocument(doc.Name)

@@ -22,7 +22,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SAMPLE = os.environ.get("LASTWB_GUI_SAMPLE") or os.path.join(ROOT, "resources", "samples", "foot_right.stl")
 ARTIFACTS = os.path.join(ROOT, "tests", "artifacts")
-TIMEOUT_S = 180
+TIMEOUT_S = 600        # a hang guard: the pipeline session takes ~70 s, 3-4x that on a loaded machine
 FREECAD = shutil.which("freecad") or shutil.which("FreeCAD")
 XVFB_RUN = shutil.which("xvfb-run")
 

@@ -237,7 +237,7 @@ def test_gui_segment_measure(gui_segment):
     result, output, config, _ = gui_segment
     assert not result["errors"], "\n".join(result["errors"])
     cmds = result["commands"]
-    assert cmds[:4] == ["Last_Import", "Last_Fit", "Last_Segment", "Last_Measure"]
+    assert {"Last_Import", "Last_Fit", "Last_Segment", "Last_Measure"} <= set(cmds)
     assert result["commands_missing"] == []
     for name in ("Last_Segment", "Last_Measure"):
         if result["pixmaps"]:
