@@ -32,14 +32,15 @@ def _json_default(x):
 
 
 def write_report(result, out_dir):
-    """report.json and report.png in out_dir, each written atomically."""
+    """report.png and report.json in out_dir, each written atomically; report.json last,
+    because a complete one marks a finished job (lastwb batch resumes by it)."""
+    png = os.path.join(out_dir, "report.png")
+    with atomic_path(png) as tmp:
+        plot_report(result, tmp)
     path = os.path.join(out_dir, "report.json")
     with atomic_open(path, "w", encoding="utf-8") as fh:
         json.dump(result.report, fh, indent=1, default=_json_default)
         fh.write("\n")
-    png = os.path.join(out_dir, "report.png")
-    with atomic_path(png) as tmp:
-        plot_report(result, tmp)
     return path, png
 
 
@@ -132,32 +133,63 @@ def plot_report(result, path):
     plt.close(fig)
 
 
+def _undo(outputs, before, created_dir):
+    """After a failure: no half set of outputs.  The files this run wrote go, and with
+    them report.json (it would vouch for files that are no longer its own)."""
+    changed = [p for p in outputs if _stamp(p) != before[p]]
+    for p in outputs:
+        if changed and (p in changed or p.endswith("report.json")) and os.path.exists(p):
+            os.remove(p)
+    if created_dir and os.path.isdir(created_dir) and not os.listdir(created_dir):
+        os.rmdir(created_dir)
+
+
 def _closed(p):
     import numpy as np
     q = np.vstack([p, p[:1]])
     return q[:, 0], q[:, 1]
 
 
+OUTPUTS = ("last.step", "last.FCStd", "report.png", "report.json")
+
+
+def _stamp(path):
+    try:
+        st = os.stat(path)
+        return st.st_mtime_ns, st.st_size, st.st_ino
+    except OSError:
+        return None
+
+
 def cmd_customize(args):
+    from LastWorkbench.cli.scanfile import FCSTD, read_scan_file
     from LastWorkbench.core.customize import customize
     if args.last and args.last_db and not os.path.exists(args.last) and not os.path.isdir(args.last_db):
         raise LastWBError(args.last_db, "no such last database folder")
+    created = not os.path.exists(args.out)
     out = _out_dir(args.out)
-    result = customize(args.foot, args.shoe_type, last=args.last, last_db=args.last_db,
-                       overrides=args.allowances, progress=Progress("customize"),
-                       designer=args.constraints)
-    for note in result.notes:
-        print(f"note: {note}", file=sys.stderr)
-    written = []
-    if importlib.util.find_spec(DOC_MODULE) is not None:
-        # the solid first, so report.json can say whether it is valid and its volume
-        paths, facts = importlib.import_module(DOC_MODULE).write_outputs(result, out)
-        result.report["solid"] = facts
-        written += list(paths.values())
-    else:
-        print(f"note: STEP and FCStd need the FreeCAD layer ({DOC_MODULE}); "
-              "report.json and report.png are written", file=sys.stderr)
-    report, png = write_report(result, out)
+    outputs = [os.path.join(out, n) for n in OUTPUTS]
+    before = {p: _stamp(p) for p in outputs}
+    try:
+        foot = read_scan_file(args.foot) if args.foot.lower().endswith(FCSTD) else args.foot
+        result = customize(foot, args.shoe_type, last=args.last, last_db=args.last_db,
+                           overrides=args.allowances, progress=Progress("customize"),
+                           designer=args.constraints)
+        for note in result.notes:
+            print(f"note: {note}", file=sys.stderr)
+        written = []
+        if importlib.util.find_spec(DOC_MODULE) is not None:
+            # the solid first, so report.json can say whether it is valid and its volume
+            paths, facts = importlib.import_module(DOC_MODULE).write_outputs(result, out)
+            result.report["solid"] = facts
+            written += list(paths.values())
+        else:
+            print(f"note: STEP and FCStd need the FreeCAD layer ({DOC_MODULE}); "
+                  "report.json and report.png are written", file=sys.stderr)
+        report, png = write_report(result, out)      # report.json last: it marks a finished job
+    except BaseException:
+        _undo(outputs, before, out if created else None)
+        raise
     for p in [report, png] + written:
         print(f"wrote {p}")
     facts = result.report.get("solid")
@@ -178,7 +210,8 @@ def cmd_customize(args):
 
 def register(sub):
     p = sub.add_parser("customize", help="adapt a standard last to a foot scan (paper 4.1-4.3)")
-    p.add_argument("--foot", required=True, help="foot scan: STL, PLY or OBJ mesh, any pose")
+    p.add_argument("--foot", required=True, help="foot scan: STL, PLY or OBJ mesh, any pose "
+                                                 "(or an FCStd holding it)")
     p.add_argument("--shoe-type", required=True, help="bundled shoe type name (running, "
                                                       "dress_oxford, work_boot) or a JSON file")
     p.add_argument("--last", help="the standard last: a last file, or a name in the database "

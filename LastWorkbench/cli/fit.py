@@ -10,8 +10,20 @@ from LastWorkbench.core.errors import LastWBError
 
 
 def _load_scan(path):
-    from LastWorkbench.core.scanio import read_scan
-    return read_scan(path)
+    from LastWorkbench.cli.scanfile import read_scan_file
+    return read_scan_file(path)
+
+
+def check_output_file(path):
+    """Before any work: an output file that could not be written is refused now, not
+    after a minute of fitting."""
+    if os.path.isdir(path):
+        raise LastWBError(path, "is a folder; give a file name")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise LastWBError(path, f"the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise LastWBError(path, f"cannot write in the folder {folder}")
 
 
 def check_fit_args(args):
@@ -24,19 +36,39 @@ def check_fit_args(args):
 def cmd_fit(args):
     from LastWorkbench.core.scanfit import fit_scan
     check_fit_args(args)
+    if args.fcstd and str(args.scan).lower().endswith(".fcstd"):
+        raise LastWBError("--fcstd", "the scan is a FreeCAD document already; add the Fit to it "
+                                     "in FreeCAD, or give the scan file")
+    for out in (args.out, args.fcstd):
+        if out:
+            check_output_file(out)
     scan = _load_scan(args.scan)
     result = fit_scan(scan, spacing=args.spacing, tolerance=args.tolerance, units=args.units,
                       parametrization=args.param, progress=Progress("fit"))
     for note in result.notes:
         print(f"note: {note}", file=sys.stderr)
     doc = result.to_dict()
-    if args.out:
-        with atomic_open(args.out, "w") as fh:
-            json.dump(doc, fh, indent=1)
-    if args.fcstd:
-        from LastWorkbench.document.headless import write_fit_document
-        write_fit_document(args.scan, result, args.fcstd, tolerance=args.tolerance,
-                           spacing=args.spacing, units=args.units)
+    try:
+        text = json.dumps(doc, indent=1, allow_nan=False)
+    except ValueError:
+        raise LastWBError(args.scan, "the fit produced NaN or Inf values (a degenerate or "
+                                     "self-intersecting section?); nothing written") from None
+    written = []
+    try:                    # both outputs or neither
+        if args.out:
+            with atomic_open(args.out, "w") as fh:
+                fh.write(text)
+            written.append(args.out)
+        if args.fcstd:
+            from LastWorkbench.document.headless import write_fit_document
+            write_fit_document(args.scan, result, args.fcstd, tolerance=args.tolerance,
+                               spacing=args.spacing, units=args.units)
+    except BaseException as exc:
+        for path in written:
+            os.remove(path)
+        if isinstance(exc, OSError):        # disk full, permissions changed meanwhile
+            raise LastWBError(exc.filename or args.out, f"cannot write ({exc.strerror or exc})") from None
+        raise
     secs = result.sections
     print(f"{len(secs)} sections from z={secs[0].z:.1f} to {secs[-1].z:.1f} mm; "
           f"poles {min(len(s.curve.poles) for s in secs)}-{max(len(s.curve.poles) for s in secs)}; "
@@ -72,7 +104,7 @@ def cmd_demo(args):
 
 def register(sub):
     f = sub.add_parser("fit", help="fit closed NURBS cross-sections to a foot or last scan")
-    f.add_argument("scan", help="STL, PLY, OBJ, XYZ/ASC/CSV or PCD file")
+    f.add_argument("scan", help="STL, PLY, OBJ, XYZ/ASC/CSV or PCD file, or an FCStd holding a mesh")
     f.add_argument("--tolerance", type=float, default=0.05, help="max deviation in mm (default 0.05)")
     f.add_argument("--spacing", type=float, default=2.0, help="section spacing in mm (default 2, min 0.5)")
     f.add_argument("--units", choices=["mm", "cm", "m", "in"], help="override the detected scan units")

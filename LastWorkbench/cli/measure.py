@@ -13,8 +13,8 @@ ORDER = ("foot_length", "stick_length", "last_bottom_length", "ball_girth", "bal
 
 def _measure(args):
     from LastWorkbench.core.measure import measure_foot, measure_last
-    from LastWorkbench.core.scanio import read_scan
-    scan = read_scan(args.scan)
+    from LastWorkbench.cli.scanfile import read_scan_file
+    scan = read_scan_file(args.scan)
     if not scan.is_mesh:
         raise LastWBError(args.scan, "measurements need a triangle mesh (girths are cut from its "
                                      "faces); this is a point cloud")
@@ -59,7 +59,8 @@ def cmd_measure(args):
 
 def register(sub):
     p = sub.add_parser("measure", help="measure a foot scan or a last (girths, widths, lengths)")
-    p.add_argument("scan", help="STL, PLY or OBJ mesh of a foot (any pose) or of a last (--last)")
+    p.add_argument("scan", help="STL, PLY or OBJ mesh (or an FCStd holding it) of a foot "
+                                        "(any pose) or of a last (--last)")
     p.add_argument("--json", action="store_true", help="print JSON (units mm, girth planes) "
                                                        "instead of a table")
     p.add_argument("--last", action="store_true",

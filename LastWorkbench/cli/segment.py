@@ -11,10 +11,10 @@ def check_segment_args(args):
 
 
 def cmd_segment(args):
-    from LastWorkbench.core.scanio import read_scan
+    from LastWorkbench.cli.scanfile import read_scan_file
     from LastWorkbench.core.segment import PLANE_NAMES, PLANE_ORDER, segment_scan
     check_segment_args(args)
-    seg = segment_scan(read_scan(args.scan), toe_allowance=args.toe_allowance, units=args.units)
+    seg = segment_scan(read_scan_file(args.scan), toe_allowance=args.toe_allowance, units=args.units)
     for note in seg.notes:
         print(f"note: {note}", file=sys.stderr)
     if args.json:
@@ -36,7 +36,8 @@ def cmd_segment(args):
 
 def register(sub):
     p = sub.add_parser("segment", help="find the feature planes O', A..I of a foot scan")
-    p.add_argument("scan", help="STL, PLY, OBJ, XYZ/ASC/CSV or PCD file of a foot")
+    p.add_argument("scan", help="STL, PLY, OBJ, XYZ/ASC/CSV or PCD file of a foot "
+                                        "(or an FCStd holding it)")
     p.add_argument("--json", action="store_true", help="print JSON (units mm) instead of a table")
     p.add_argument("--toe-allowance", type=float, metavar="MM",
                    help="also report plane O' (the last's toe end) this far in front of the toe tip")

@@ -24,6 +24,9 @@ __all__ = ["MIN_POINTS", "EXTENSIONS", "read_scan", "read_ply_vertex_props",
            "write_stl", "write_ply", "write_obj", "write_xyz", "write_pcd"]
 
 MIN_POINTS = 100        # fewer points cannot describe a foot; it is a wrong or empty file
+BODY_CELLS = 60         # occupancy cells along the longest extent when looking for bodies
+SECOND_BODY = 0.25      # a second body this big (share of the largest's samples and length)
+                        # is another foot, not scanner debris
 
 # Exceptions a parser can raise on malformed data; read_scan turns them into InputError.
 _PARSE_ERRORS = (ValueError, TypeError, IndexError, KeyError, OverflowError,
@@ -32,10 +35,12 @@ _PARSE_ERRORS = (ValueError, TypeError, IndexError, KeyError, OverflowError,
 
 # ---------------------------------------------------------------------------- reading
 
-def read_scan(path, *, min_points=MIN_POINTS):
+def read_scan(path, *, min_points=MIN_POINTS, one_body=None):
     """Read any supported scan file into a Scan (points float64, faces int64 or None).
 
     min_points is the plausibility floor for a foot; tests of tiny meshes lower it.
+    one_body refuses a file holding two bodies of similar size (two feet side by side);
+    by default it is checked when min_points is a foot's.
     """
     where = os.fspath(path)
     if not os.path.exists(where):
@@ -50,7 +55,10 @@ def read_scan(path, *, min_points=MIN_POINTS):
         raise InputError(where, f"{what}; readable scan formats: {known}")
     data = _read_bytes(where)
     points, faces = _guarded(where, ext[1:].upper(), reader, data, where)
-    return _checked_scan(where, points, faces, min_points)
+    scan = _checked_scan(where, points, faces, min_points)
+    if one_body or (one_body is None and min_points >= MIN_POINTS):
+        _check_one_body(scan)
+    return scan
 
 
 def read_ply_vertex_props(path):
@@ -127,6 +135,43 @@ def _checked_scan(where, points, faces, min_points):
     return Scan(points=points, faces=faces, source=where, notes=[])
 
 
+def _check_one_body(scan):
+    """Refuse two feet (or a foot and a last) in one file: the occupied cells of a coarse
+    grid fall into separate connected groups of similar size.  A grid rather than the
+    mesh's own connectivity, because scanners often deliver one foot as several unwelded
+    patches that touch; small groups (debris, a stray sock fibre) are left to later stages."""
+    from scipy import ndimage
+    pts = scan.points
+    lo, ext = pts.min(axis=0), np.ptp(pts, axis=0)
+    length = float(ext.max())
+    if not 0 < length < np.inf:
+        return
+    if scan.faces is not None:
+        tri = pts[scan.faces]
+        edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
+        cell = max(length / BODY_CELLS, 1.2 * float(np.percentile(edges, 99)))
+        samples = np.vstack([pts, tri.mean(axis=1)])
+    else:
+        area = 2 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[0] * ext[2])
+        cell = max(length / BODY_CELLS, 2.5 * float(np.sqrt(area / len(pts))))
+        samples = pts
+    idx = np.minimum(((samples - lo) / cell).astype(np.int64), int(length / cell) + 1)
+    grid = np.zeros(idx.max(axis=0) + 1, bool)
+    grid[tuple(idx.T)] = True
+    labels, k = ndimage.label(grid, structure=np.ones((3, 3, 3), bool))
+    if k < 2:
+        return
+    lab = labels[tuple(idx.T)]
+    counts = np.bincount(lab, minlength=k + 1)[1:]
+    first, second = np.argsort(counts)[::-1][:2] + 1
+    lengths = [float(np.ptp(samples[lab == b], axis=0).max()) for b in (first, second)]
+    big = counts[second - 1] >= max(SECOND_BODY * counts[first - 1], MIN_POINTS / 2)
+    if big and lengths[1] >= SECOND_BODY * lengths[0]:
+        raise InputError(scan.source, f"{k} separate bodies, the two largest {lengths[0]:.4g} and "
+                                      f"{lengths[1]:.4g} long (file units): two feet in one file? "
+                                      f"Give one foot per file")
+
+
 # ---------------------------------------------------------------------- text numbers
 
 _NEWLINE = b"\n"
@@ -174,6 +219,9 @@ def _read_stl(data, where):
     return _merge_corners(corners)
 
 
+_STL_END = re.compile(rb"endsolid", re.I)
+
+
 def _stl_is_ascii(data):
     """Binary STL headers often start with 'solid' too, so size and content decide."""
     if len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data):
@@ -205,6 +253,9 @@ def _stl_ascii_corners(data, where):
     if len(rows) % 3:
         raise InputError(where, f"ASCII STL truncated or malformed: {len(rows)} vertex lines "
                                 f"is not a multiple of 3")
+    if rows and not _STL_END.search(data, max(0, len(data.rstrip()) - 1024)):
+        raise InputError(where, f"ASCII STL truncated: no 'endsolid' line at the end "
+                                f"(after {len(rows) // 3} triangles)")
     facets = len(_STL_FACET.findall(data))
     if facets != len(rows) // 3:
         raise InputError(where, f"ASCII STL malformed: {facets} facets but "
