@@ -63,6 +63,7 @@ TARGET_TOL = 0.3          # mm: the loop stops when every target is this close
 MAX_ROUNDS = 4
 FINAL_ROUNDS = 2          # rounds with weights after the loop, while a target misses by FINAL_TOL
 FINAL_TOL = 0.5           # mm
+BOTTOM_LENGTH_TOL = 0.3   # mm: a bottom length missing by more moves the toe end in the final rounds
 PATIENCE = 2              # rounds without improvement before the best one is taken
 DAMPING = 0.7
 GAIN_MIN, GAIN_MAX = 0.3, 1.5   # mm of measurement per mm of anchor change (_Corrector)
@@ -808,7 +809,8 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         hl, tt = _ends(secs, std, res)
         m, _ = timed("measure_rounds", measure_custom, secs, hl, tt, seg.side, L, ball_z,
                      grid=grid_after_room(secs, res.sections, grid0, axis0))
-        err = {k: float(m[k] - targets[k]) for k in LOOP_KEYS if k in targets}
+        err = {k: float(m[k] - targets[k]) for k in LOOP_KEYS + ("last_bottom_length",)
+               if k in targets and k in m}
         history.append({"final": True, **{k: round(v, 3) for k, v in err.items()}})
         if os.environ.get("LWB_DEBUG"):
             print("final", rnd, history[-1], round(time.perf_counter() - t, 2))
@@ -819,6 +821,11 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         if worst <= FINAL_TOL:
             break
         corrector.step(deltas, err)
+        miss = err.get("last_bottom_length", 0.0)
+        if abs(miss) > BOTTOM_LENGTH_TOL:
+            # _length_setup's prediction missed: the measured miss moves the toe end
+            ext = setup.fz["O'"] - setup.fz["A"] - miss
+            setup = prepare_scaling(std, fs, fz, L, toe_extension=ext)
     res, pose, sections, info = final["res"], final["pose"], final["sections"], final["info"]
     scaled = res.sections
     heel, toe, mc = final["heel"], final["toe"], final["m"]
