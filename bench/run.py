@@ -1,4 +1,8 @@
-"""make bench: the section fit against OCCT's approximate and scipy's splprep(per=1).
+"""make bench: every stage against its reference, measured in the same run.
+
+The section fit (issue 2) against OCCT's approximate and scipy's splprep(per=1), here;
+then Customize (customize_bench.py), the scanner's stripe extraction (scan_bench.py)
+and the toolpath against OpenCAMLib (toolpath_bench.py).
 
 Same sections, same run, same machine: cross-sections of the clean parametric sample
 foot (no noise, no holes), resampled to 360 points each like a scanner's profile, and the
@@ -138,5 +142,17 @@ def main():
     print(f"  seam: ours {ours_c[:, 3].max():.4f} deg vs OCCT {occt_c[:, 3].max():.2f} deg")
 
 
-if __name__ == "__main__":
+def all_benches():
     main()
+    here = os.path.dirname(os.path.abspath(__file__))
+    sys.path.insert(0, here)
+    import customize_bench
+    import scan_bench
+    import toolpath_bench
+    customize_bench.main()
+    scan_bench.main()
+    toolpath_bench.main([])
+
+
+if __name__ == "__main__":
+    all_benches()

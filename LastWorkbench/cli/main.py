@@ -37,7 +37,7 @@ class Progress:
 # Each subcommand module has register(subparsers); add new stages here, in pipeline order.
 SUBCOMMANDS = ["LastWorkbench.cli.scan", "LastWorkbench.cli.calibrate", "LastWorkbench.cli.fit",
                "LastWorkbench.cli.segment", "LastWorkbench.cli.measure", "LastWorkbench.cli.lastdb",
-               "LastWorkbench.cli.customize", "LastWorkbench.cli.batch"]
+               "LastWorkbench.cli.customize", "LastWorkbench.cli.toolpath", "LastWorkbench.cli.batch"]
 
 
 def build_parser():

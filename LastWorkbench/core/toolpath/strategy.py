@@ -1,0 +1,420 @@
+"""Roughing and finishing of a last on a rotary machine: helical paths with the A axis.
+
+Everything here is in the part frame (see part_frame): the rotary axis is the Z axis,
+z = 0 at the heel end.  A path is a list of Moves (rapid or feed) in cylindrical
+coordinates: unwrapped A angle (degrees, the part angle the cutter faces), axial z and
+ball-centre radius R; the posts turn them into machine words.
+
+Finishing: one continuous helix from heel to toe.  Its pitch (the stepover) is chosen per
+turn from the target scallop on the curved surface: the ball centres of neighbouring
+turns lie on the meridian of the centre (offset) surface, whose curvature along the
+axis (from a coarse drop-cutter grid) sets the exact cusp height
+(cutter.stepover_for_scallop); a convex meridian allows a wider pitch, a concave one
+needs a narrower one, and steep heel/toe flanks a smaller axial pitch for the same
+surface distance.  Along the helix, cutter locations are inserted where the linear move
+between two of them would dig in by more than `chord_tol` or leave more than `leave_tol`
+(checked at a quarter, the middle and three quarters of each move); where the true
+cutter location jumps (the heel and toe ends) the move is lifted over the jump.
+
+Roughing: helical layers from the blank down, each at most `stepdown` deeper than the
+last, never below the surface offset by the allowance (the drop-cutter of a ball
+r + allowance); turns that cut only air are skipped with a retract and a rapid.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from .cutter import BallCutter, flat_scallop, stepover_for_scallop
+from .droptool import DropCutter, check_mesh, stub_centre_radius
+
+RAPID, FEED = 0, 1
+
+
+@dataclass
+class Pass:
+    """A run of feed moves (the helix of one operation or one layer band), with the kind
+    of operation and its feed rate in mm/min (tool tip speed relative to the part)."""
+    op: str
+    a: np.ndarray          # unwrapped degrees
+    z: np.ndarray
+    R: np.ndarray          # ball-centre radius
+    feed: float
+
+
+@dataclass
+class Toolpath:
+    tool: BallCutter
+    passes: list
+    safe_radius: float     # ball-centre radius for approach and retract
+    frame: dict            # part frame: rotation and origin from the canonical frame
+    stepover: dict         # finishing pitch stats (mm)
+    limits: dict           # z range, stubs, blank
+    params: dict = field(default_factory=dict)
+
+    @property
+    def n_cutter_locations(self):
+        return int(sum(len(p.a) for p in self.passes))
+
+    def moves(self):
+        """(kind, a, z, R, feed) per move, including approach and retract at safe_radius:
+        rapid to the safe radius over the start, plunge at the plunge feed, the pass,
+        retract radially to the safe radius."""
+        plunge = self.params.get("plunge_feed", 500.0)
+        out = []
+        a_now = None
+        for p in self.passes:
+            # each pass starts at the next A congruent to its start: A never runs back
+            shift = 0.0 if a_now is None else 360.0 * np.ceil((a_now - p.a[0]) / 360.0 - 1e-12)
+            a = p.a + shift
+            out.append((RAPID, a[0], p.z[0], self.safe_radius, 0.0))
+            out.append((FEED, a[0], p.z[0], p.R[0], plunge))
+            out.extend(zip(np.full(len(a) - 1, FEED), a[1:], p.z[1:], p.R[1:], np.full(len(a) - 1, p.feed)))
+            out.append((RAPID, a[-1], p.z[-1], self.safe_radius, 0.0))
+            a_now = a[-1]
+        return out
+
+
+# -- the part frame -------------------------------------------------------------------
+
+def _section_centroid(v, f, z):
+    """Centroid of the closed cut of the mesh at height z (length-weighted segments)."""
+    tri = v[f]
+    d = tri[:, :, 2] - z
+    cross = (d.min(1) < 0) & (d.max(1) > 0)
+    t, dd = tri[cross], d[cross]
+    pts = []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        m = (dd[:, i] < 0) != (dd[:, j] < 0)
+        s = dd[:, i] / np.where(m, dd[:, i] - dd[:, j], 1.0)
+        pts.append(np.where(m[:, None], t[:, i] + s[:, None] * (t[:, j] - t[:, i]), np.nan))
+    pts = np.stack(pts, 1)
+    ok = ~np.isnan(pts[:, :, 0])
+    two = ok.sum(1) == 2
+    seg = pts[two][ok[two]].reshape(-1, 2, 3)[:, :, :2]
+    if not len(seg):
+        return None
+    mid = seg.mean(1)
+    w = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)
+    return np.r_[(mid * w[:, None]).sum(0) / w.sum(), z]
+
+
+def part_frame(vertices, faces, axis=None, fractions=(0.12, 0.88)):
+    """Rotation and origin that put the rotary axis on Z, z = 0 at the heel end.
+
+    Between centres, the axis runs through the heel and the toe: here the line through
+    the centroids of the sections at `fractions` of the length (a last's toe spring
+    tilts it a few degrees from the canonical Z).  `axis` = (cx, cy) from the machine
+    file forces an axis parallel to canonical Z instead.  Returns a dict with `rotation`
+    (3x3, part = R (p - origin)) and `origin`.
+    """
+    v, f = check_mesh(vertices, faces)
+    z0, z1 = float(v[:, 2].min()), float(v[:, 2].max())
+    if axis is not None:
+        d = np.array([0.0, 0.0, 1.0])
+        p0 = np.array([axis[0], axis[1], z0])
+    else:
+        c = [_section_centroid(v, f, z0 + t * (z1 - z0)) for t in fractions]
+        if any(x is None for x in c):
+            raise InputError("mesh", "no closed cross-section near the ends: not a last")
+        d = c[1] - c[0]
+        d /= np.linalg.norm(d)
+        p0 = c[0]
+    # minimal rotation taking d onto +Z (keeps +Y up as far as possible)
+    zax = np.array([0.0, 0.0, 1.0])
+    vv = np.cross(d, zax)
+    s, cth = np.linalg.norm(vv), float(d @ zax)
+    if s < 1e-12:
+        rot = np.eye(3)
+    else:
+        k = vv / s
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        rot = np.eye(3) + s * K + (1 - cth) * K @ K
+    p = (v - p0) @ rot.T
+    origin = p0 + rot.T @ np.array([0.0, 0.0, p[:, 2].min()])
+    return {"rotation": rot, "origin": origin}
+
+
+def to_part(vertices, frame):
+    return (np.asarray(vertices, float) - frame["origin"]) @ frame["rotation"].T
+
+
+def axis_crossings(v, f):
+    """z where the rotary axis (x = y = 0) enters and leaves the mesh (heel, toe)."""
+    tri = v[f]
+    x, y = tri[:, :, 0], tri[:, :, 1]
+    # barycentric of the origin in each triangle's XY projection
+    x0, y0 = x[:, 0], y[:, 0]
+    e1x, e1y, e2x, e2y = x[:, 1] - x0, y[:, 1] - y0, x[:, 2] - x0, y[:, 2] - y0
+    det = e1x * e2y - e1y * e2x
+    ok = np.abs(det) > 1e-12
+    det = np.where(ok, det, 1.0)
+    l1 = (-x0 * e2y + y0 * e2x) / det
+    l2 = (-y0 * e1x + x0 * e1y) / det
+    ok &= (l1 >= 0) & (l2 >= 0) & (l1 + l2 <= 1)
+    if not ok.any():
+        return float(v[:, 2].min()), float(v[:, 2].max())
+    zz = tri[ok, 0, 2] + l1[ok] * (tri[ok, 1, 2] - tri[ok, 0, 2]) + l2[ok] * (tri[ok, 2, 2] - tri[ok, 0, 2])
+    return float(zz.min()), float(zz.max())
+
+
+# -- the protected shape: last + clamp stubs ------------------------------------------
+
+class ProtectedShape:
+    """The last mesh (part frame) and the clamp stubs the cutter must leave: the stubs
+    are cylinders about the axis from `length` beyond each end to where the axis enters
+    the last."""
+
+    def __init__(self, v, f, radius, stubs, allowance=0.0):
+        self.drop = DropCutter(v, f, radius + allowance, axis=(0.0, 0.0))
+        self.r = radius
+        self.allowance = allowance
+        zmin, zmax = float(v[:, 2].min()), float(v[:, 2].max())
+        z_in, z_out = axis_crossings(v, f)
+        heel, toe = stubs.get("heel", {}), stubs.get("toe", {})
+        self.stubs = []
+        if heel.get("length", 0) > 0 and heel.get("radius", 0) > 0:
+            self.stubs.append((zmin - heel["length"], max(z_in, zmin), float(heel["radius"])))
+        if toe.get("length", 0) > 0 and toe.get("radius", 0) > 0:
+            self.stubs.append((min(z_out, zmax), zmax + toe["length"], float(toe["radius"])))
+        self.zmin, self.zmax = zmin, zmax
+        self.z_range = (zmin - max(heel.get("length", 0) - radius, 0.0),
+                        zmax + max(toe.get("length", 0) - radius, 0.0))
+
+    def centre_radius(self, a, z):
+        R = self.drop.centre_radius(a, z, floor=self.r)
+        for z0, z1, rs in self.stubs:
+            R = np.maximum(R, stub_centre_radius(z, self.r + self.allowance, z0, z1, rs))
+        return R
+
+
+# -- finishing --------------------------------------------------------------------------
+
+def allowed_pitch(shape, radius, scallop, a_grid, z_grid):
+    """Axial pitch that keeps the cusp at `scallop` at each (angle, z) of a coarse grid:
+    curvature of the ball-centre meridian R(z) by finite differences, the exact cusp
+    relation on it, the arc converted to an axial step by the meridian's slope."""
+    A, Z = np.meshgrid(a_grid, z_grid, indexing="ij")
+    R = shape.centre_radius(A, Z)
+    dz = z_grid[1] - z_grid[0]
+    R1 = np.gradient(R, dz, axis=1)
+    R2 = np.gradient(R1, dz, axis=1)
+    slope2 = 1.0 + R1 ** 2
+    kappa = -R2 / slope2 ** 1.5            # > 0 where the meridian bulges out (convex)
+    arc = stepover_for_scallop(radius, scallop, kappa)
+    return arc / np.sqrt(slope2), R
+
+
+def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0.004,
+                    leave_tol=None, a_start=0.0, min_pitch_fraction=0.02, max_refine=8):
+    """The finishing helix: (a, z, R) arrays and the pitch between turns.
+
+    The scallop budget is shared: the moves along the helix may stand off the true
+    cutter locations by `leave_tol` (8 % of the scallop unless given), which can add to
+    a cusp, so the pitch is chosen for the rest (92 %).
+
+    Every angle needs its own number of turns to cross the length at its allowed pitch,
+    u(a, z) = integral dz / P(a, z).  The helix makes N = ceil(max u) turns, and at each
+    angle its turns are spread in proportion to u, so at every angle the pitch is at most
+    the allowed one (scaled by u_total(a) / N); z wiggles a little within a turn where
+    one side of the last needs more turns than the other, while A only increases."""
+    if leave_tol is None:
+        leave_tol = 0.08 * scallop
+    full, scallop = scallop, max(scallop - leave_tol, 0.5 * scallop)
+    flat = 2.0 * np.sqrt(max(radius ** 2 - (radius - scallop) ** 2, 0.0))
+    z_lo, z_hi = z_range
+    da = 5.0
+    a_grid = np.arange(0.0, 360.0, da)
+    z_grid = np.linspace(z_lo, z_hi, max(int(np.ceil((z_hi - z_lo) / 0.5)), 2) + 1)
+    P, _ = allowed_pitch(shape, radius, scallop, a_grid, z_grid)
+    P = np.clip(P, min_pitch_fraction * flat, 3.0 * flat)
+    from scipy.ndimage import minimum_filter1d
+    dzg = z_grid[1] - z_grid[0]
+    P = minimum_filter1d(P, size=2 * max(int(np.ceil(flat / dzg)), 1) + 1, axis=1, mode="nearest")
+    P = minimum_filter1d(P, size=3, axis=0, mode="wrap")
+    # neighbouring angles must spread their turns alike, or z would jump between them:
+    # the turn density of each angle is the max over +-30 deg, then averaged over +-10
+    # (still >= every angle's own need, since each average only spans windows that
+    # contain that angle)
+    from scipy.ndimage import maximum_filter1d, uniform_filter1d
+    inv = maximum_filter1d(1.0 / P, size=13, axis=0, mode="wrap")
+    inv = uniform_filter1d(inv, size=5, axis=0, mode="wrap")
+    u = np.concatenate([np.zeros((len(a_grid), 1)),
+                        np.cumsum(0.5 * (inv[:, 1:] + inv[:, :-1]) * dzg, axis=1)], axis=1)
+    U = u[:, -1]
+    N = max(int(np.ceil(U.max())), 1)
+    n = max(int(round(360.0 / angle_step)), 8)
+    t = np.arange(N * n + 1) / n                         # turns done
+    a = a_start + 360.0 * t
+    am = np.mod(a, 360.0)
+    fa = am / da
+    i0 = np.floor(fa).astype(int) % len(a_grid)
+    i1 = (i0 + 1) % len(a_grid)
+    w = fa - np.floor(fa)
+    zz = np.zeros_like(a)
+    for i in range(len(a_grid)):
+        for sel, weight in ((i0 == i, 1 - w), (i1 == i, w)):
+            if sel.any():
+                zi = np.interp(t[sel] / N * U[i], u[i], z_grid)
+                zz[sel] += weight[sel] * zi
+    zz[-1] = z_hi
+    R = shape.centre_radius(am, zz)
+    pitches = (zz[n:] - zz[:-n])
+    a, zz, R = refine(shape, a, zz, R, chord_tol, min(leave_tol, full - scallop),
+                      max_refine)
+    return a, zz, R, pitches
+
+
+def refine(shape, a, z, R, chord_tol, leave_tol, max_rounds=8):
+    """Insert cutter locations where the straight (joint-space) move between two of them
+    passes more than chord_tol inside, or leave_tol outside, the true cutter location at
+    its quarter, middle or three-quarter point.  Each round checks only the segments the
+    previous round split.
+
+    Where the true cutter location jumps (the ball's contact runs off a wall that is
+    parallel to the radial direction, at its equator: a last's heel and toe ends), no
+    split converges; such a segment, still too deep after the last round, is lifted over
+    the jump instead: up to the higher radius at its start, across, down at its end.
+    Both radial moves end at a true cutter location, so neither digs in."""
+    w = np.array([0.25, 0.5, 0.75])
+    todo = np.arange(len(a) - 1)             # segment k runs from point k to k + 1
+    for rnd in range(max_rounds + 1):
+        if not len(todo):
+            break
+        a0, z0, R0 = a[todo, None], z[todo, None], R[todo, None]
+        a1, z1, R1 = a[todo + 1, None], z[todo + 1, None], R[todo + 1, None]
+        aq, zq = a0 + w * (a1 - a0), z0 + w * (z1 - z0)
+        Rq = shape.centre_radius(np.mod(aq, 360.0), zq)
+        lin = R0 + w * (R1 - R0)
+        deep = (Rq - lin).max(axis=1) > chord_tol
+        bad = deep | ((lin - Rq).max(axis=1) > leave_tol)
+        if rnd == max_rounds:
+            k = todo[deep]
+            if len(k):
+                top = np.maximum(np.maximum(R[k], R[k + 1]), Rq[deep].max(axis=1))
+                # points k' = (a_k, z_k, top) and (a_k+1, z_k+1, top) between k and k + 1
+                ins = np.repeat(k + 1, 2)
+                a = np.insert(a, ins, np.ravel(np.c_[a[k], a[k + 1]]))
+                z = np.insert(z, ins, np.ravel(np.c_[z[k], z[k + 1]]))
+                R = np.insert(R, ins, np.ravel(np.c_[top, top]))
+            break
+        k = todo[bad]
+        if not len(k):
+            break
+        am, zm, Rm = aq[bad, 1], zq[bad, 1], Rq[bad, 1]
+        a = np.insert(a, k + 1, am)
+        z = np.insert(z, k + 1, zm)
+        R = np.insert(R, k + 1, Rm)
+        # the split segments are now at k + j and k + j + 1 (j inserted before them)
+        shift = k + np.arange(len(k))
+        todo = np.sort(np.r_[shift, shift + 1])
+    return a, z, R
+
+
+# -- roughing ---------------------------------------------------------------------------
+
+def roughing_passes(rough_shape, radius, z_range, blank_radius, stepdown, scallop, angle_step,
+                    feed, blank_shape=None, max_layers=60):
+    """Helical layers down to the allowance offset, each at most `stepdown` deeper than
+    the material left by the layer before (the blank: a cylinder of blank_radius, or a
+    pre-formed blank, `blank_shape` = the last offset by the blank's offset)."""
+    if stepdown <= 0:
+        raise InputError("roughing", f"stepdown must be > 0 mm (got {stepdown})")
+    pitch = 2.0 * np.sqrt(max(radius ** 2 - (radius - min(scallop, radius)) ** 2, 0.0))
+    pitch = float(np.clip(pitch, 0.2 * radius, 1.6 * radius))
+    z_lo, z_hi = z_range
+    n_turns = max(int(np.ceil((z_hi - z_lo) / pitch)), 1)
+    pitch = (z_hi - z_lo) / n_turns
+    n = max(int(round(360.0 / angle_step)), 8)
+    a = np.arange(n_turns * n + 1) * (360.0 / n)
+    z = z_lo + pitch * a / 360.0
+    floor_R = rough_shape.centre_radius(np.mod(a, 360.0), z)
+    # the floor between two samples may rise above their chord (the heel and toe ends):
+    # refined like the finishing helix, so no layer digs into the allowance by more than
+    # a quarter of it
+    a, z, floor_R = refine(rough_shape, a, z, floor_R, 0.25 * max(rough_shape.allowance, 0.04), np.inf)
+    top = blank_radius + radius                 # the ball just touching the blank
+    prev = np.full_like(floor_R, top)
+    if blank_shape is not None:
+        prev = np.minimum(prev, blank_shape.centre_radius(np.mod(a, 360.0), z))
+    turn = np.minimum(np.floor(a / 360.0 + 1e-9).astype(int), n_turns - 1)
+    starts = np.searchsorted(a, 360.0 * np.arange(n_turns + 1) - 1e-9)
+    passes = []
+    for k in range(1, max_layers + 1):
+        # never more than stepdown below what the previous layer left
+        R = np.maximum(prev - stepdown, floor_R)
+        cuts = R < prev - 1e-6
+        if not cuts.any():
+            break
+        cut_turn = np.zeros(n_turns, bool)
+        cut_turn[np.unique(turn[cuts])] = True
+        # contiguous runs of cutting turns, each a pass
+        edges = np.flatnonzero(np.diff(np.r_[0, cut_turn.astype(int), 0]))
+        for t0, t1 in zip(edges[::2], edges[1::2]):
+            i0, i1 = starts[t0], min(starts[t1], len(a) - 1)
+            sl = slice(i0, i1 + 1)
+            passes.append(Pass("rough", a[sl].copy() + 360.0 * 0, z[sl].copy(), R[sl].copy(), feed))
+        prev = np.minimum(prev, R)
+    return passes, pitch
+
+
+# -- everything -------------------------------------------------------------------------
+
+def plan(vertices, faces, tool_diameter, scallop, machine, frame_axis=None, roughing=True,
+         progress=None):
+    """Roughing + finishing for a last mesh (canonical frame, mm) on `machine` (a dict
+    from post.load_machine)."""
+    if not np.isfinite(scallop) or scallop <= 0:
+        raise InputError("scallop", f"target scallop height must be > 0 mm (got {scallop})")
+    tool = BallCutter(float(tool_diameter))
+    r = tool.radius
+    if scallop >= r:
+        raise InputError("scallop", f"target scallop {scallop} mm is not below the ball radius {r} mm")
+    v, f = check_mesh(vertices, faces)
+    frame = part_frame(v, f, axis=frame_axis or machine.get("axis"))
+    pv = to_part(v, frame)
+    stubs = machine.get("clamp_stubs", {})
+    shape = ProtectedShape(pv, f, r, stubs)
+    rho_max = float(np.hypot(pv[:, 0], pv[:, 1]).max())
+    blank = machine.get("blank", {}) or {}
+    blank_radius = float(blank.get("radius") or (rho_max + blank.get("margin", 3.0)))
+    if blank_radius < rho_max:
+        raise InputError("machine", f"blank radius {blank_radius:.1f} mm is smaller than the last "
+                                    f"({rho_max:.1f} mm from the axis)")
+    safe = machine.get("safe_radius") or (blank_radius + r + machine.get("clearance", 5.0))
+    feeds = machine.get("feeds", {})
+    passes = []
+    rough_pitch = None
+    if roughing:
+        ro = machine.get("roughing", {})
+        rshape = ProtectedShape(pv, f, r, stubs, allowance=float(ro.get("allowance", 0.8)))
+        bshape = None
+        if blank.get("offset"):
+            bshape = ProtectedShape(pv, f, r, {}, allowance=float(blank["offset"]))
+        rough, rough_pitch = roughing_passes(rshape, r, shape.z_range, blank_radius,
+                                             float(ro.get("stepdown", 4.0)), float(ro.get("scallop", 0.3)),
+                                             float(ro.get("angle_step_deg", 2.0)), float(feeds.get("rough", 4000.0)),
+                                             blank_shape=bshape)
+        passes += rough
+    if progress:
+        progress(1, 3, "finishing helix")
+    a, z, R, pitches = finishing_helix(shape, r, scallop, shape.z_range,
+                                       angle_step=float(machine.get("angle_step_deg", 1.0)))
+    passes.append(Pass("finish", a, z, R, float(feeds.get("finish", 3000.0))))
+    for p in passes:
+        if p.R.min() < r - 1e-9:
+            raise InputError("toolpath", "the cutter would cross the rotary axis: check the axis/stubs")
+    travel = machine.get("travel", {}).get("radial")
+    if travel and safe - r > travel[1]:
+        raise InputError("machine", f"safe radius {safe - r:.1f} mm (tool tip) is beyond the radial "
+                                    f"travel {travel[1]} mm")
+    return Toolpath(tool=tool, passes=passes, safe_radius=float(safe),
+                    frame={"rotation": frame["rotation"].tolist(), "origin": frame["origin"].tolist()},
+                    stepover={"min": float(pitches.min()), "max": float(pitches.max()),
+                              "mean": float(pitches.mean()),
+                              "flat_formula": float(2 * np.sqrt(r * r - (r - scallop) ** 2)),
+                              "roughing": rough_pitch},
+                    limits={"z_range": list(shape.z_range), "last_z": [shape.zmin, shape.zmax],
+                            "stubs": [list(s) for s in shape.stubs], "blank_radius": blank_radius},
+                    params={"scallop": scallop, "plunge_feed": float(feeds.get("plunge", 500.0)),
+                            "mesh_part": (pv, f), "shape": shape, "drop": shape.drop})

@@ -1,0 +1,129 @@
+"""Finishing helix, scallop-based stepover, roughing, stubs, and the stock simulation."""
+import numpy as np
+import pytest
+
+from LastWorkbench.core.errors import InputError
+from LastWorkbench.core.toolpath.cutter import flat_scallop, scallop_on_centre_curve, stepover_for_scallop
+from LastWorkbench.core.toolpath.post import load_machine
+from LastWorkbench.core.toolpath.stock import path_gouge, simulate
+from LastWorkbench.core.toolpath.strategy import plan
+from tests.core.toolpath_meshes import domed, ring_mesh, spheroid
+
+
+def revolution(profile, z, m=240):
+    th = np.linspace(0, 2 * np.pi, m, endpoint=False)
+    return ring_mesh(np.array([np.c_[rho * np.sin(th), rho * np.cos(th), np.full(m, zz)]
+                               for rho, zz in zip(profile, z)]))
+
+
+def machine(**over):
+    m = load_machine("linuxcnc")
+    m["clamp_stubs"] = {"heel": {"length": 6.0, "radius": 6.0}, "toe": {"length": 6.0, "radius": 6.0}}
+    m["angle_step_deg"] = 2.0
+    m.update(over)
+    return m
+
+
+def test_flat_scallop_figure():
+    assert abs(flat_scallop(3.0, 0.5) - 0.0104) < 1e-4          # FIELD.md: 6 mm ball, 0.5 mm
+
+
+@pytest.mark.parametrize("kappa", [-0.02, -0.005, 0.0, 0.01, 0.03])
+def test_stepover_inverts_scallop(kappa):
+    s = stepover_for_scallop(3.0, 0.02, kappa)
+    assert abs(scallop_on_centre_curve(3.0, s, kappa) - 0.02) < 1e-9
+    flat = stepover_for_scallop(3.0, 0.02, 0.0)
+    assert (s > flat) == (kappa > 0) or kappa == 0           # convex allows more, concave less
+
+
+def turn_pitches(fin, a_deg=90.0):
+    """z of each turn of the finishing helix at one angle, and the steps between them."""
+    zt = np.interp(np.arange(0, fin.a[-1], 360.0) + a_deg, fin.a, fin.z)
+    return zt[:-1], np.diff(zt)
+
+
+def test_domed_cylinder_pitch_gouge_scallop():
+    """A cylinder with domed ends: on the body R = rho + r and the flat pitch; measured
+    along the surface normal, no gouge and the target scallop (at least half of it
+    reached, so the measure can fail), the stub bands reported apart."""
+    v, f = domed(15.0, 20.0, m=120, cap_rings=12, squash=0.6)
+    m = machine(angle_step_deg=3.0)
+    tp = plan(v, f, 6.0, 0.05, m, roughing=False)
+    fin = tp.passes[-1]
+    flat = 2 * np.sqrt(9 - (3 - 0.05) ** 2)
+    assert np.all(np.diff(fin.a) >= 0)                                # A unwrapped, monotone
+    body = (fin.z > 9 + 3) & (fin.z < 29 - 3)                          # domes: 9 mm each
+    assert np.all(np.abs(fin.R[body] - 18.0) < 6e-3)                   # 120 facets: sagitta 5.1e-3
+    z0, pitch = turn_pitches(fin)
+    pb = pitch[(z0 > 12) & (z0 < 26)]
+    assert np.all(pb <= flat * 1.0001) and pb.mean() > 0.9 * flat
+    rep, left, _ = simulate(tp, m, n_theta=4, dz=0.1, path_fractions=(0.3, 0.7))
+    assert rep["max_gouge_mm"] <= 0.01 and rep["sim_grid"]["path_points_checked"] > 0
+    assert 0.5 * 0.05 < rep["max_scallop_mm"] <= 0.05 * 1.1
+    assert rep["machined_fraction"] > 0.85
+    assert 0 < rep["not_machined"]["stub"]["fraction"] < 0.12          # discs of r_stub + r
+
+
+def test_convex_meridian_wider_stepover_same_scallop():
+    """A spheroid (convex along the axis, meridian radius b^2/a = 27 mm at the equator):
+    the curved-surface stepover beats the flat one by most of the exact gain, and the
+    simulated scallop still meets the target."""
+    v, f = spheroid(12.0, 18.0, m=120, n_rings=50)
+    m = machine(angle_step_deg=4.0)
+    tp = plan(v, f, 6.0, 0.03, m, roughing=False)
+    # the pitch is planned for 92 % of the scallop (the rest is the along-path budget)
+    flat = stepover_for_scallop(3.0, 0.92 * 0.03, 0.0)
+    gain = stepover_for_scallop(3.0, 0.92 * 0.03, 1.0 / (18.0 ** 2 / 12.0 + 3.0)) / flat   # 1.054
+    z0, pitch = turn_pitches(tp.passes[-1])
+    z0 -= 18.0                                                          # part frame: from the pole
+    assert pitch[np.abs(z0) < 4].mean() > flat * (1 + 0.5 * (gain - 1))
+    rep, _, _ = simulate(tp, m, n_theta=3, dz=0.1, path_fractions=())
+    assert rep["max_gouge_mm"] <= 0.01
+    assert 0.5 * 0.03 < rep["max_scallop_mm"] <= 0.03 * 1.1
+
+
+def test_no_dig_where_the_contact_jumps():
+    """Flat end faces, one of them tilted: near them the ball's contact runs off a rim at
+    its equator and the true cutter location jumps by millimetres between neighbouring
+    cutter locations.  The helix is lifted over each jump (two points at one angle), and
+    no point inside any move comes into the last by more than the issue's 0.01 mm
+    (exact drop-cutter at five points per move; before the lift it was millimetres)."""
+    th = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    rings = [np.c_[20 * np.sin(th), 20 * np.cos(th), np.full(72, z)] for z in (0.0, 10.0, 20.0)]
+    rings.append(np.c_[20 * np.sin(th), 20 * np.cos(th), 30 + 6 * np.sin(th)])
+    v, f = ring_mesh(np.array(rings))
+    m = machine(angle_step_deg=4.0)
+    tp = plan(v, f, 6.0, 0.1, m, roughing=False)
+    fin = tp.passes[-1]
+    lifts = np.flatnonzero((np.diff(fin.a) == 0) & (np.abs(np.diff(fin.R)) > 0.5))
+    assert len(lifts) > 10
+    depth, _, n = path_gouge(tp, fractions=(0.1, 0.3, 0.5, 0.7, 0.9))
+    assert n > 4 * len(fin.a) and depth <= 0.01
+
+
+def test_roughing_stepdown_allowance_and_stubs():
+    z = np.linspace(0, 30, 4)
+    v, f = revolution(np.full(4, 20.0), z, m=120)
+    m = machine(blank={"radius": 32.0, "margin": 0, "offset": None})
+    m["roughing"] = dict(m["roughing"], stepdown=3.0, allowance=0.8)
+    tp = plan(v, f, 6.0, 0.05, m)
+    rough = [p for p in tp.passes if p.op == "rough"]
+    assert len(rough) >= 3
+    # the layers step down by at most the stepdown, and stop at the allowance
+    Rs = np.array([p.R for p in rough if len(p.R) == len(rough[0].R)])
+    assert np.all(np.diff(Rs, axis=0) >= -3.0 - 1e-9)
+    body = (rough[0].z > 3) & (rough[0].z < 27)
+    assert abs(Rs[-1][body].min() - (20.0 + 3.0 + 0.8)) < 0.01    # 120 facets: sagitta 0.007
+    # stubs kept: near the ends the ball centre stays at stub radius + r or above
+    for p in tp.passes:
+        assert np.all(p.R[(p.z < -3) | (p.z > 33)] >= 6.0 + 3.0 - 1e-9)
+
+
+def test_bad_parameters():
+    v, f = revolution(np.full(3, 20.0), np.array([0.0, 10, 20]), m=60)
+    with pytest.raises(InputError):
+        plan(v, f, 0.0, 0.02, machine())
+    with pytest.raises(InputError):
+        plan(v, f, 6.0, 0.0, machine())
+    with pytest.raises(InputError):
+        load_machine("no_such_post")
