@@ -22,6 +22,9 @@ def cmd_scan(args):
     if args.cameras:
         cams = [c.strip() for c in args.cameras.split(",") if c.strip()]
     if args.simulate:
+        from LastWorkbench.core.scanio import read_scan
+        from LastWorkbench.core.units import PLAUSIBLE_MM, check_extent_mm
+        check_extent_mm(read_scan(args.simulate).points, args.simulate, "a foot", *PLAUSIBLE_MM)
         result = run_scan(cfg, "simulate", mesh_path=args.simulate, calibration=args.calibration,
                           progress=Progress("scan"), noise=args.noise)
     else:

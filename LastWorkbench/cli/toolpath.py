@@ -75,6 +75,8 @@ def cmd_toolpath(args):
     progress = Progress("toolpath")
     progress(0, 4, "reading the last")
     v, f = read_last_mesh(args.last, ext, args.mesh_tolerance)
+    from LastWorkbench.core.units import check_extent_mm
+    check_extent_mm(v, args.last, "a last")
     tp, text, simulate = run(v, f, args, machine, progress)
     progress(2, 4, "simulating the cut")
     base = os.path.splitext(args.out)[0]

@@ -27,3 +27,17 @@ def detect_units(points, where="scan", override=None):
             return FACTORS[unit], unit, f"units: assumed {unit} (longest extent {length:.1f} mm)"
     raise InputError(where, f"longest extent {extent:.4g} in file units is not a foot length "
                             f"({lo:.0f}-{hi:.0f} mm) in mm, cm, m or in; give the units explicitly")
+
+
+def check_extent_mm(points, where, what="a last", lo=100.0, hi=450.0):
+    """Refuse geometry that is not finite or whose longest extent is not lo-hi mm: a
+    planner or a simulator handed a 0.3 um or a 1e32 mm 'last' works for minutes or ends
+    in a traceback, so the size is checked before any work."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(pts) == 0 or not np.all(np.isfinite(pts)):
+        raise InputError(where, "coordinates are not all finite numbers")
+    extent = float(np.max(np.ptp(pts, axis=0)))
+    if not lo <= extent <= hi:
+        raise InputError(where, f"longest extent {extent:.4g} mm is not {what} length "
+                                f"({lo:.0f}-{hi:.0f} mm); is it in mm (units)?")
+    return extent

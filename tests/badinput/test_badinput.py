@@ -161,13 +161,10 @@ MILL_CASES = [c for c in CASE_NAMES if c.startswith(("empty", "truncated", "head
                                                      "not_a_zip"))]
 MILL_EXTRA = ("unsupported last file", "unknown extension", "cannot read the last",
               "renders a triangle mesh")   # each command's own words for a file it cannot use
-MILL_KNOWN = {
-    ("kilometres_stl", "toolpath"): "cli/toolpath.py: no size check; a 0.26 um 'last' is planned "
-                                    "for minutes",
-    ("huge_coordinates_stl", "toolpath"): "core/toolpath: coordinates of 1e32 end in a TypeError "
-                                          "traceback",
-    ("huge_coordinates_stl", "scan"): "scan --simulate: coordinates of 1e32 run for minutes",
-}
+# wrong sizes: refused by their extent before any work (they once planned for minutes or
+# ended in a traceback)
+MILL_WRONG_SIZE = [("kilometres_stl", "toolpath"), ("huge_coordinates_stl", "toolpath"),
+                   ("huge_coordinates_stl", "scan")]
 MILL_TIMEOUT = 8      # s: these files are refused in about a second
 
 
@@ -199,7 +196,7 @@ def test_toolpath_and_scan_refuse_bad_files(corpus, mill_results, case, command)
 
 @pytest.fixture(scope="module")
 def mill_known(corpus, tmp_path_factory):
-    """The known slow or failing ones, each in its own process with a short timeout, together."""
+    """The wrong-size files, each in its own process with a short timeout, together."""
     from concurrent.futures import ThreadPoolExecutor
     base = tmp_path_factory.mktemp("millknown")
 
@@ -213,15 +210,15 @@ def mill_known(corpus, tmp_path_factory):
             proc, took = None, MILL_TIMEOUT
         return key, (proc, took, out)
 
-    keys = [k for k in MILL_KNOWN if _registered(k[1])]
+    keys = [k for k in MILL_WRONG_SIZE if _registered(k[1])]
     with ThreadPoolExecutor(max_workers=len(keys) or 1) as pool:
         return dict(pool.map(one, keys))
 
 
 @pytest.mark.parametrize("case, command", [
-    pytest.param(c, m, marks=[pytest.mark.skipif(not _registered(m), reason=f"no lastwb {m}"),
-                              pytest.mark.xfail(strict=True, reason=r)], id=f"{c}-{m}")
-    for (c, m), r in MILL_KNOWN.items()])
+    pytest.param(c, m, marks=[pytest.mark.skipif(not _registered(m), reason=f"no lastwb {m}")],
+                 id=f"{c}-{m}")
+    for c, m in MILL_WRONG_SIZE])
 def test_toolpath_and_scan_wrong_sizes(corpus, mill_known, case, command):
     proc, took, out = mill_known[case, command]
     assert proc is not None, f"still running after {MILL_TIMEOUT} s"
