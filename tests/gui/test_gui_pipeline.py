@@ -404,6 +404,12 @@ try:
     doc.recompute()
     result["touched_after_recompute"] = [o.Name for o in doc.Objects if "Touched" in o.State]
     view = FreeCADGui.getDocument(doc.Name).ActiveView
+    # the picture is of the reopened map alone (the Path, drawn in the machine's frame,
+    # would stand in front of it: issue 7)
+    for o in doc.Objects:
+        if o.ViewObject is not None and maps and o is not maps[-1]:
+            o.ViewObject.Visibility = False
+    pump()
     shot(view, "reopen")
     lap("screenshot", t)
 except Exception:
