@@ -76,7 +76,8 @@ def cmd_toolpath(args):
     progress(0, 4, "reading the last")
     v, f = read_last_mesh(args.last, ext, args.mesh_tolerance)
     from LastWorkbench.core.units import check_extent_mm
-    check_extent_mm(v, args.last, "a last")
+    # wide bounds: children's lasts, and the small test parts a shop mills first
+    check_extent_mm(v, args.last, "a millable part", lo=20.0, hi=1000.0)
     tp, text, simulate = run(v, f, args, machine, progress)
     progress(2, 4, "simulating the cut")
     base = os.path.splitext(args.out)[0]
