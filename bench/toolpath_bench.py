@@ -17,7 +17,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from LastWorkbench.core.toolpath.droptool import DropCutter  # noqa: E402
+from LastWorkbench.core.toolpath.droptool import DropCutter, axis_from_mesh  # noqa: E402
 from tests.core.toolpath_meshes import standard_last_mesh  # noqa: E402
 
 R = 3.0
@@ -63,13 +63,16 @@ def main(argv=None):
     n_full, n_sub = len(angles) * len(zs), len(sub) * len(zs)
     print(f"toolpath bench: last mesh {len(f)} triangles, grid {len(angles)} angles x {len(zs)} z "
           f"= {n_full} cutter locations, ball {2 * R:g} mm")
+    # warm both up (first-touch allocation, OpenMP thread start) on one angle, untimed
+    DropCutter(v, f, R).tip_radius(sub[:1, None], zs[None, :])
+    ocl_grid(v, f, axis_from_mesh(v, f), sub[:1], zs)
+    dc, w_build, c_build = clocked(lambda: DropCutter(v, f, R))
+    _, w_full, c_full = clocked(lambda: dc.tip_radius(angles[:, None], zs[None, :], floor=-1e3))
+    w_full, c_full = w_full + w_build, c_full + c_build
     # side by side on the same subgrid, each from scratch: our binning against
     # OpenCAMLib's STLSurf + kd-tree per angle
     ours_sub, w_sub, c_sub = clocked(lambda: DropCutter(v, f, R).tip_radius(sub[:, None], zs[None, :], floor=-1e3))
-    dc, w_build, c_build = clocked(lambda: DropCutter(v, f, R))
     ref, w_ocl, c_ocl = clocked(lambda: ocl_grid(v, f, dc.axis, sub, zs))
-    _, w_full, c_full = clocked(lambda: dc.tip_radius(angles[:, None], zs[None, :], floor=-1e3))
-    w_full, c_full = w_full + w_build, c_full + c_build
     hit = ref > -999
     dev = float(np.abs(ours_sub - ref)[hit].max())
     print(f"  ours, full grid:        {w_full:8.2f} s wall {c_full:8.2f} s CPU  ({n_full / w_full:7.0f} CL/s, "

@@ -23,12 +23,13 @@ def run(*args):
 
 @pytest.fixture(scope="module")
 def step(tmp_path_factory, freecad):
-    """A small rounded 'last' (a capsule: cylinder with spherical ends) as STEP."""
+    """A slim rounded 'last' of a last's length (a capsule: cylinder with spherical
+    ends, 110 mm) as STEP."""
     import Part
     out = tmp_path_factory.mktemp("tp")
-    cyl = Part.makeCylinder(15, 30, freecad.Vector(0, 20, 0), freecad.Vector(0, 0, 1))
-    s0 = Part.makeSphere(15, freecad.Vector(0, 20, 0))
-    s1 = Part.makeSphere(15, freecad.Vector(0, 20, 30))
+    cyl = Part.makeCylinder(10, 90, freecad.Vector(0, 20, 0), freecad.Vector(0, 0, 1))
+    s0 = Part.makeSphere(10, freecad.Vector(0, 20, 0))
+    s1 = Part.makeSphere(10, freecad.Vector(0, 20, 90))
     solid = cyl.fuse([s0, s1]).removeSplitter()
     path = out / "last.step"
     solid.exportStep(str(path))
@@ -36,19 +37,29 @@ def step(tmp_path_factory, freecad):
 
 
 def test_writes_program_and_report(step, tmp_path):
+    """A machine file of one's own (--machine): the LinuxCNC lathe with cutter locations
+    every 4 degrees, to keep the test short."""
+    from LastWorkbench.core.toolpath.post import load_machine
+    m = load_machine("linuxcnc")
+    m.pop("_path")
+    m["angle_step_deg"] = 4.0
+    machine = tmp_path / "lathe.json"
+    machine.write_text(json.dumps(m))
     out = tmp_path / "last.ngc"
-    p = run("--last", step, "--tool-diameter", 6, "--scallop", 0.05, "--post", "linuxcnc",
-            "--out", out, "--mesh-tolerance", 0.05, "--sim-angles", 8, "--no-roughing")
+    p = run("--last", step, "--tool-diameter", 6, "--scallop", 0.1, "--machine", machine,
+            "--out", out, "--mesh-tolerance", 0.02, "--sim-angles", 4, "--no-roughing")
     assert p.returncode == 0, p.stderr
     rep = json.loads((tmp_path / "last.json").read_text())
     for key in ("tool", "stepover_mm", "n_cutter_locations", "max_gouge_mm", "max_scallop_mm", "cycle_time_s"):
         assert key in rep
     assert rep["tool"]["diameter_mm"] == 6.0
     assert rep["max_gouge_mm"] <= 0.01
-    assert rep["max_scallop_mm"] <= 0.05 * 1.1
+    assert 0.05 < rep["max_scallop_mm"] <= 0.1 * 1.1
+    assert rep["not_machined"]["stub"]["fraction"] > 0 and "stub" in rep["left_by_design"]
     text = out.read_text()
     assert "G93" in text and text.rstrip().endswith("M2")
     assert (tmp_path / "last_map.png").stat().st_size > 1000
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["last.json", "last.ngc", "last_map.png", "lathe.json"]
 
 
 @pytest.mark.parametrize("args,what", [

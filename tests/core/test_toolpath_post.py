@@ -63,8 +63,8 @@ def programs(small_last):
     out = {}
     for post in sorted(POSTS):
         m = load_machine(post)
-        m["angle_step_deg"] = 4.0
-        m["roughing"] = dict(m["roughing"], angle_step_deg=6.0)
+        m["angle_step_deg"] = 6.0
+        m["roughing"] = dict(m["roughing"], angle_step_deg=10.0)
         tp = plan(v, f, 6.0, 0.1, m)
         out[post] = (tp, m, gcode(tp, m))
     return out

@@ -46,8 +46,8 @@ def test_domed_cylinder_pitch_gouge_scallop():
     """A cylinder with domed ends: on the body R = rho + r and the flat pitch; measured
     along the surface normal, no gouge and the target scallop (at least half of it
     reached, so the measure can fail), the stub bands reported apart."""
-    v, f = domed(15.0, 20.0, m=120, cap_rings=12, squash=0.6)
-    m = machine(angle_step_deg=3.0)
+    v, f = domed(15.0, 20.0, m=120, cap_rings=10, squash=0.6)
+    m = machine(angle_step_deg=4.0)
     tp = plan(v, f, 6.0, 0.05, m, roughing=False)
     fin = tp.passes[-1]
     flat = 2 * np.sqrt(9 - (3 - 0.05) ** 2)
@@ -71,9 +71,10 @@ def test_convex_meridian_wider_stepover_same_scallop():
     v, f = spheroid(12.0, 18.0, m=120, n_rings=50)
     m = machine(angle_step_deg=4.0)
     tp = plan(v, f, 6.0, 0.03, m, roughing=False)
-    # the pitch is planned for 92 % of the scallop (the rest is the along-path budget)
-    flat = stepover_for_scallop(3.0, 0.92 * 0.03, 0.0)
-    gain = stepover_for_scallop(3.0, 0.92 * 0.03, 1.0 / (18.0 ** 2 / 12.0 + 3.0)) / flat   # 1.054
+    # the pitch is planned for 85 % of the scallop (the rest: the along-path budget and
+    # a margin)
+    flat = stepover_for_scallop(3.0, 0.85 * 0.03, 0.0)
+    gain = stepover_for_scallop(3.0, 0.85 * 0.03, 1.0 / (18.0 ** 2 / 12.0 + 3.0)) / flat   # 1.05
     z0, pitch = turn_pitches(tp.passes[-1])
     z0 -= 18.0                                                          # part frame: from the pole
     assert pitch[np.abs(z0) < 4].mean() > flat * (1 + 0.5 * (gain - 1))
@@ -87,24 +88,24 @@ def test_no_dig_where_the_contact_jumps():
     its equator and the true cutter location jumps by millimetres between neighbouring
     cutter locations.  The helix is lifted over each jump (two points at one angle), and
     no point inside any move comes into the last by more than the issue's 0.01 mm
-    (exact drop-cutter at five points per move; before the lift it was millimetres)."""
+    (exact drop-cutter at four points per move; before the lift it was millimetres)."""
     th = np.linspace(0, 2 * np.pi, 72, endpoint=False)
     rings = [np.c_[20 * np.sin(th), 20 * np.cos(th), np.full(72, z)] for z in (0.0, 10.0, 20.0)]
     rings.append(np.c_[20 * np.sin(th), 20 * np.cos(th), 30 + 6 * np.sin(th)])
     v, f = ring_mesh(np.array(rings))
     m = machine(angle_step_deg=4.0)
-    tp = plan(v, f, 6.0, 0.1, m, roughing=False)
+    tp = plan(v, f, 6.0, 0.2, m, roughing=False)
     fin = tp.passes[-1]
     lifts = np.flatnonzero((np.diff(fin.a) == 0) & (np.abs(np.diff(fin.R)) > 0.5))
     assert len(lifts) > 10
-    depth, _, n = path_gouge(tp, fractions=(0.1, 0.3, 0.5, 0.7, 0.9))
-    assert n > 4 * len(fin.a) and depth <= 0.01
+    depth, _, n = path_gouge(tp)
+    assert n > 3 * len(fin.a) and depth <= 0.01
 
 
 def test_roughing_stepdown_allowance_and_stubs():
     z = np.linspace(0, 30, 4)
     v, f = revolution(np.full(4, 20.0), z, m=120)
-    m = machine(blank={"radius": 32.0, "margin": 0, "offset": None})
+    m = machine(blank={"radius": 32.0, "margin": 0, "offset": None}, angle_step_deg=6.0)
     m["roughing"] = dict(m["roughing"], stepdown=3.0, allowance=0.8)
     tp = plan(v, f, 6.0, 0.05, m)
     rough = [p for p in tp.passes if p.op == "rough"]

@@ -166,7 +166,7 @@ class DropCutter:
     cutter locations), then call `centre_radius(a_deg, z)` on any points.
     """
 
-    def __init__(self, vertices, faces, radius, axis=None, sector_deg=3.0, slab=None):
+    def __init__(self, vertices, faces, radius, axis=None, sector_deg=4.0, slab=None):
         v, f = check_mesh(vertices, faces)
         if not np.isfinite(radius) or radius <= 0:
             raise InputError("tool", f"ball radius must be > 0 mm (got {radius})")
@@ -220,18 +220,6 @@ class DropCutter:
         self._prims = {"v": v[:, None, :], "e": v[e], "f": v[f]}
         self.cells = {k: _Cells(*_polar_extent(p, r), *self._grid, *_bounds(p))
                       for k, p in self._prims.items()}
-        self._far = None
-
-    def far_cells(self):
-        """Cells of the primitives behind the axis (angle + 180 deg): they can touch the
-        ball only when its centre is within r of the axis, so they are binned on demand."""
-        if self._far is None:
-            self._far = {}
-            for k, p in self._prims.items():
-                mid, half, zmin, zmax = _polar_extent(p, self.r)
-                self._far[k] = _Cells(_angdiff(mid + np.pi, 0.0), half, zmin, zmax, *self._grid,
-                                      *_bounds(p))
-        return self._far
 
     # -- kernels: centre radius H of the ball touching a primitive, -inf where it does not
     def _vertex(self, si, ci, z0, k):
@@ -290,19 +278,22 @@ class DropCutter:
         inv = np.empty_like(order)
         inv[order] = np.arange(len(order))
         a, z = a[order], z[order]
-        best = self._drop(a, z, self.cells)
+        best = self._drop(a, z)
         near_axis = np.flatnonzero(best < self.r)
         if len(near_axis):
             best[near_axis] = np.maximum(best[near_axis],
-                                         self._drop(a[near_axis], z[near_axis], self.far_cells()))
+                                         self._drop(a[near_axis], z[near_axis], behind=True))
         return np.maximum(best[inv], floor).reshape(shape)
 
-    def _drop(self, a, z, cellsets):
+    def _drop(self, a, z, behind=False):
+        """Best centre radius over the primitives listed for angle a, or with `behind`
+        for a + 180 deg: those behind the axis, which a ball centred within r of the axis
+        can touch (the lists are the same, read half a turn on)."""
         best = np.full(len(a), -np.inf)
         sa, ca = np.sin(a), np.cos(a)
         for kind, kernel in (("v", self._vertex), ("e", self._edge), ("f", self._facet)):
-            cells = cellsets[kind]
-            cid = cells.cell_of(a, z)
+            cells = self.cells[kind]
+            cid = cells.cell_of(a + np.pi if behind else a, z)
             cnt = cells.start[cid + 1] - cells.start[cid]
             csum = np.cumsum(cnt)
             cuts = np.searchsorted(csum, np.arange(_CHUNK, int(csum[-1]) if len(csum) else 0, _CHUNK))

@@ -206,21 +206,25 @@ def allowed_pitch(shape, radius, scallop, a_grid, z_grid):
 
 
 def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0.004,
-                    leave_tol=None, a_start=0.0, min_pitch_fraction=0.02, max_refine=8):
+                    leave_tol=None, a_start=0.0, min_pitch_fraction=0.02, max_refine=8,
+                    cusp_share=0.85):
     """The finishing helix: (a, z, R) arrays and the pitch between turns.
 
     The scallop budget is shared: the moves along the helix may stand off the true
     cutter locations by `leave_tol` (8 % of the scallop unless given), which can add to
-    a cusp, so the pitch is chosen for the rest (92 %).
+    a cusp, and the pitch is chosen for `cusp_share` of the scallop (85 %): the cusp
+    relation uses the curvature of a 5 deg x 0.5 mm grid, and on a real last about one
+    sample in a thousand sat more than 10 % over a cusp planned at 92 %.
 
-    Every angle needs its own number of turns to cross the length at its allowed pitch,
-    u(a, z) = integral dz / P(a, z).  The helix makes N = ceil(max u) turns, and at each
-    angle its turns are spread in proportion to u, so at every angle the pitch is at most
-    the allowed one (scaled by u_total(a) / N); z wiggles a little within a turn where
-    one side of the last needs more turns than the other, while A only increases."""
+    Every angle needs its own pitch at each z; the helix takes at each z the smallest
+    over the angles (its turn density is the largest, u(z) = integral dz / min_a P), so
+    z rises with A alone: one smooth axial feed, no back-and-forth within a turn.  (A
+    helix spreading its turns per angle makes fewer turns, but its z swings by
+    millimetres per degree where the angles' needs differ, and such steep moves cross
+    facet-sized bumps that no check inside a move sees.)"""
     if leave_tol is None:
         leave_tol = 0.08 * scallop
-    full, scallop = scallop, max(scallop - leave_tol, 0.5 * scallop)
+    full, scallop = scallop, min(cusp_share * scallop, max(scallop - leave_tol, 0.5 * scallop))
     flat = 2.0 * np.sqrt(max(radius ** 2 - (radius - scallop) ** 2, 0.0))
     z_lo, z_hi = z_range
     da = 5.0
@@ -232,31 +236,14 @@ def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0
     dzg = z_grid[1] - z_grid[0]
     P = minimum_filter1d(P, size=2 * max(int(np.ceil(flat / dzg)), 1) + 1, axis=1, mode="nearest")
     P = minimum_filter1d(P, size=3, axis=0, mode="wrap")
-    # neighbouring angles must spread their turns alike, or z would jump between them:
-    # the turn density of each angle is the max over +-30 deg, then averaged over +-10
-    # (still >= every angle's own need, since each average only spans windows that
-    # contain that angle)
-    from scipy.ndimage import maximum_filter1d, uniform_filter1d
-    inv = maximum_filter1d(1.0 / P, size=13, axis=0, mode="wrap")
-    inv = uniform_filter1d(inv, size=5, axis=0, mode="wrap")
-    u = np.concatenate([np.zeros((len(a_grid), 1)),
-                        np.cumsum(0.5 * (inv[:, 1:] + inv[:, :-1]) * dzg, axis=1)], axis=1)
-    U = u[:, -1]
-    N = max(int(np.ceil(U.max())), 1)
+    inv = (1.0 / P).max(axis=0)
+    u = np.r_[0.0, np.cumsum(0.5 * (inv[1:] + inv[:-1]) * dzg)]
+    N = max(int(np.ceil(u[-1])), 1)
     n = max(int(round(360.0 / angle_step)), 8)
     t = np.arange(N * n + 1) / n                         # turns done
     a = a_start + 360.0 * t
     am = np.mod(a, 360.0)
-    fa = am / da
-    i0 = np.floor(fa).astype(int) % len(a_grid)
-    i1 = (i0 + 1) % len(a_grid)
-    w = fa - np.floor(fa)
-    zz = np.zeros_like(a)
-    for i in range(len(a_grid)):
-        for sel, weight in ((i0 == i, 1 - w), (i1 == i, w)):
-            if sel.any():
-                zi = np.interp(t[sel] / N * U[i], u[i], z_grid)
-                zz[sel] += weight[sel] * zi
+    zz = np.interp(t / N * u[-1], u, z_grid)
     zz[-1] = z_hi
     R = shape.centre_radius(am, zz)
     pitches = (zz[n:] - zz[:-n])
