@@ -37,6 +37,7 @@ class PeriodicBasis:
         fold = np.zeros((n + k, n))
         fold[np.arange(n + k), np.arange(n + k) % n] = 1.0   # OCCT's pole order
         self.fold = fold
+        self._fold_rows = np.arange(n + k) % n            # fold @ c, as a gather
         self._deriv_ops = {0: np.eye(n + k)}
         self._gram = {}
 
@@ -76,6 +77,11 @@ class PeriodicBasis:
             out = np.zeros((len(u), self.n))
             out[np.arange(len(u))[:, None], cols] = data   # folded columns of a row differ
             return out
+        if _kernels is not None:
+            # the spline whose coefficient columns are the fold: column j is N_j itself
+            out = np.empty((len(u), self.n))
+            _kernels.evaluate_spline(self.ext, self.fold, self.degree, u, deriv, False, out)
+            return out
         t = self.ext[deriv:len(self.ext) - deriv]
         a = BSpline.design_matrix(u, t, p).toarray()
         return a @ self._derivative_operator(deriv) @ self.fold
@@ -93,11 +99,21 @@ class PeriodicBasis:
 
     def evaluate(self, coefficients, u, deriv=0):
         """sum_i c_i N^(deriv)_i(u) for periodic coefficients (n, dim), u already wrapped."""
-        c = self.fold @ coefficients
+        return self.evaluate_upto(coefficients, u, deriv, only_last=True)[0]
+
+    def evaluate_upto(self, coefficients, u, deriv, only_last=False):
+        """[sum_i c_i N^(d)_i(u) for d = 0..deriv] (or the last one alone): the periodic
+        coefficients are unfolded once for all derivatives."""
+        c = np.ascontiguousarray(np.asarray(coefficients, float)[self._fold_rows])
+        ds = (deriv,) if only_last else range(deriv + 1)
         if _kernels is None:
-            return BSpline(self.ext, c, self.degree)(u, deriv)
-        out = np.empty((len(u), c.shape[1]))
-        _kernels.evaluate_spline(self.ext, c, self.degree, u, deriv, False, out)
+            s = BSpline(self.ext, c, self.degree)
+            return [s(u, d) for d in ds]
+        out = []
+        for d in ds:
+            o = np.empty((len(u), c.shape[1]))
+            _kernels.evaluate_spline(self.ext, c, self.degree, u, d, False, o)
+            out.append(o)
         return out
 
     def gram(self, deriv=2):
@@ -140,19 +156,22 @@ class ClosedNurbs:
 
     def evaluate(self, u, deriv=0):
         """Points (deriv=0) or exact derivatives up to 2 of the rational curve at u."""
-        h = self.homogeneous
+        return self.evaluate_all(u, deriv)[-1]
+
+    def evaluate_all(self, u, deriv=0):
+        """[point, first derivative, ...] up to `deriv` (at most 2) of the rational curve
+        at u, from one pass over the homogeneous spline."""
+        if deriv > 2:
+            raise ValueError("derivatives up to 2 only")
         u = self.basis.wrap(np.atleast_1d(u))
-        rows = [self.basis.evaluate(h, u, d) for d in range(deriv + 1)]
+        rows = self.basis.evaluate_upto(self.homogeneous, u, deriv)
         w0 = rows[0][:, -1:]
-        c0 = rows[0][:, :-1] / w0
-        if deriv == 0:
-            return c0
-        c1 = (rows[1][:, :-1] - rows[1][:, -1:] * c0) / w0
-        if deriv == 1:
-            return c1
-        if deriv == 2:
-            return (rows[2][:, :-1] - 2 * rows[1][:, -1:] * c1 - rows[2][:, -1:] * c0) / w0
-        raise ValueError("derivatives up to 2 only")
+        out = [rows[0][:, :-1] / w0]
+        if deriv >= 1:
+            out.append((rows[1][:, :-1] - rows[1][:, -1:] * out[0]) / w0)
+        if deriv >= 2:
+            out.append((rows[2][:, :-1] - 2 * rows[1][:, -1:] * out[1] - rows[2][:, -1:] * out[0]) / w0)
+        return out
 
     def sample(self, count):
         """count points evenly spaced in parameter, seam first."""

@@ -67,7 +67,13 @@ BOTTOM_LENGTH_TOL = 0.3   # mm: a bottom length missing by more moves the toe en
 PATIENCE = 2              # rounds without improvement before the best one is taken
 DAMPING = 0.7
 GAIN_MIN, GAIN_MAX = 0.3, 1.5   # mm of measurement per mm of anchor change (_Corrector)
-GROUP_GAIN0 = 0.3         # the heel group's first guess: 4.1 moves a heel measure by 0.2-0.5 mm per mm
+# the heel group's first guess of its response (rows: long heel girth, short heel girth,
+# heel width; columns: their anchors), mm per mm: the mean of what Broyden learnt on both
+# samples x three shoe types, whose entries agreed within 0.1 (a diagonal 0.3 had cost
+# two rounds to learn the couplings)
+GROUP_J0 = ((0.40, 0.18, 0.25),
+            (0.16, 0.59, 0.12),
+            (0.03, 0.37, 0.34))
 MAX_STEP = 6.0            # mm an anchored change may move in one round
 BLEND_LENGTH = 12.0       # mm of girth over which a 4.2 change fades (local_modification)
 MAX_CONSTRAINTS = 6       # per section and pass
@@ -612,8 +618,8 @@ OPEN_LOOP = ()
 
 
 HEEL_GROUP = ("long_heel_girth", "short_heel_girth", "heel_width")
-GROUP_MU = 0.05           # Levenberg damping of the heel group's step (gains are 0.1-0.4)
-GROUP_STEP = 3.0          # mm: the heel group's step is at most this long
+GROUP_MU = 0.01           # Levenberg damping of the heel group's step (gains are 0.1-0.4)
+GROUP_STEP = 6.0          # mm: the heel group's step is at most this long
 
 
 class _Corrector:
@@ -637,7 +643,11 @@ class _Corrector:
         self.group = [k for k in HEEL_GROUP if k in keys]
         self.last = {}
         self.gain = {}
-        self.J = np.eye(len(self.group)) * GROUP_GAIN0 if self.group else None
+        if self.group:
+            pick = [HEEL_GROUP.index(k) for k in self.group]
+            self.J = np.array(GROUP_J0)[np.ix_(pick, pick)]
+        else:
+            self.J = None
         self.J0 = None if self.J is None else self.J.copy()
         self.group_last = None
 
@@ -759,6 +769,7 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         return out
     best = None
     corrector = _Corrector([k for k in LOOP_KEYS if k in targets and k in deltas and k not in OPEN_LOOP])
+    converged = False
     for rnd in range(MAX_ROUNDS):
         if progress:
             progress(len(tm), 8, f"4.1 scaling and 4.2 room, round {rnd + 1}")
@@ -773,29 +784,36 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
                                L, use_weights=False, designer=designer)
         heel, toe = _ends(sections, std, res)
         m, _ = timed("measure_rounds", measure_custom, sections, heel, toe, seg.side, L, ball_z,
-                     bottom=False, grid=grid_after_room(sections, scaled, grid0, axis0))
-        err = {k: float(m[k] - targets[k]) for k in LOOP_KEYS if k in targets}
+                     grid=grid_after_room(sections, scaled, grid0, axis0))
+        err = {k: float(m[k] - targets[k]) for k in LOOP_KEYS + ("last_bottom_length",)
+               if k in targets and k in m}
         history.append({k: round(v, 3) for k, v in err.items()})
         if os.environ.get("LWB_DEBUG"):
             print(rnd, history[-1], round(time.perf_counter() - t, 2))
         worst = max(abs(e) for e in err.values())
         if best is None or worst < best["worst"] - 0.05:
             best, stale = dict(worst=worst, res=res, scaled=scaled, pose=pose, top=top0,
-                               deltas=dict(deltas), grid=grid0, axis=axis0), 0
+                               deltas=dict(deltas), grid=grid0, axis=axis0, round=rnd), 0
         else:
             stale += 1
         if worst <= TARGET_TOL or stale >= PATIENCE:
+            converged = True
             break
         corrector.step(deltas, err)
-    # the kept round with points AND weights, measured again; weights spread a change
-    # differently from poles alone, so a miss is corrected by a round more
-    deltas = dict(best["deltas"])
+        setup = _toe_end_corrected(setup, std, fs, fz, L, err)
+    # with points AND weights: the kept round measured again when the loop stopped on
+    # it; when it ran out of rounds while still improving, its last correction is taken
+    # straight away (measuring the best round again with weights had moved no target by
+    # more than 0.1 mm, a whole round for nothing)
+    fresh = not converged and best["round"] == MAX_ROUNDS - 1
+    if not fresh:
+        deltas = dict(best["deltas"])
     corrector.restart()                 # another function now (weights), similar responses
     final = None
     for rnd in range(FINAL_ROUNDS + 1):
         if progress:
             progress(len(tm), 8, f"4.2 with weights, round {rnd + 1}")
-        if rnd:
+        if rnd or fresh:
             res = timed("global_scaling_4_1", global_scaling, std, fs, fz, L, deltas, anchors,
                         setup=setup)
             axis0 = _axis(res.sections)
@@ -821,11 +839,7 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         if worst <= FINAL_TOL:
             break
         corrector.step(deltas, err)
-        miss = err.get("last_bottom_length", 0.0)
-        if abs(miss) > BOTTOM_LENGTH_TOL:
-            # _length_setup's prediction missed: the measured miss moves the toe end
-            ext = setup.fz["O'"] - setup.fz["A"] - miss
-            setup = prepare_scaling(std, fs, fz, L, toe_extension=ext)
+        setup = _toe_end_corrected(setup, std, fs, fz, L, err)
     res, pose, sections, info = final["res"], final["pose"], final["sections"], final["info"]
     scaled = res.sections
     heel, toe, mc = final["heel"], final["toe"], final["m"]
@@ -854,6 +868,17 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
     report["timings_detail_s"] = detail
     return CustomizeResult(std, scaled, sections, net, fit, seg, report, custom, clearance, rays,
                            fgrid, res, selection, notes)
+
+
+def _toe_end_corrected(setup, std, fs, fz, L, err):
+    """_length_setup's prediction missed the last-bottom length by more than
+    BOTTOM_LENGTH_TOL: the measured miss moves the toe end (the corrector leaves the
+    bottom length to this; it has no anchor)."""
+    miss = err.get("last_bottom_length", 0.0)
+    if abs(miss) <= BOTTOM_LENGTH_TOL:
+        return setup
+    ext = setup.fz["O'"] - setup.fz["A"] - miss
+    return prepare_scaling(std, fs, fz, L, toe_extension=ext)
 
 
 def _bottom_tape(setup, z, ext):

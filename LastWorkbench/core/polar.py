@@ -11,7 +11,8 @@ from +Z (x right, y up), the same way the sections run.
 import numpy as np
 
 N_ANGLES = 180
-DENSE = 8          # curve samples per angle when locating ray crossings
+DENSE = 4          # curve samples per angle when locating ray crossings
+NEWTON = 2         # steps from there (quadratic: 1e-13 mm after two)
 
 
 def section_centroid(curve, count=720):
@@ -76,9 +77,9 @@ def shape_points(curve, centre, n=N_ANGLES):
             k = int(np.argmax(r))
             ua[j] = u[hit[k]] + t[k] * curve.period / m
     # Newton on cross(C(u) - c, d) = 0 for the exact crossing
-    for _ in range(3):
-        c0 = curve.evaluate(ua)[:, :2] - centre
-        c1 = curve.evaluate(ua, 1)[:, :2]
+    for _ in range(NEWTON):
+        c0, c1 = curve.evaluate_all(ua, 1)
+        c0, c1 = c0[:, :2] - centre, c1[:, :2]
         g = c0[:, 0] * direction[:, 1] - c0[:, 1] * direction[:, 0]
         dg = c1[:, 0] * direction[:, 1] - c1[:, 1] * direction[:, 0]
         ua = ua - np.where(np.abs(dg) > 1e-12, g / np.where(np.abs(dg) > 1e-12, dg, 1), 0)
