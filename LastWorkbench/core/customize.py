@@ -783,8 +783,10 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         sections, info = timed("local_modification_4_2", make_room, scaled, fs, fz, st, pose, top0,
                                L, use_weights=False, designer=designer)
         heel, toe = _ends(sections, std, res)
+        # the bottom length (a third of the measuring) in the first round: its miss moves
+        # the toe end, which the other anchors hardly change
         m, _ = timed("measure_rounds", measure_custom, sections, heel, toe, seg.side, L, ball_z,
-                     grid=grid_after_room(sections, scaled, grid0, axis0))
+                     bottom=rnd == 0, grid=grid_after_room(sections, scaled, grid0, axis0))
         err = {k: float(m[k] - targets[k]) for k in LOOP_KEYS + ("last_bottom_length",)
                if k in targets and k in m}
         history.append({k: round(v, 3) for k, v in err.items()})
@@ -878,7 +880,7 @@ def _toe_end_corrected(setup, std, fs, fz, L, err):
     if abs(miss) <= BOTTOM_LENGTH_TOL:
         return setup
     ext = setup.fz["O'"] - setup.fz["A"] - miss
-    return prepare_scaling(std, fs, fz, L, toe_extension=ext)
+    return prepare_scaling(std, fs, fz, L, toe_extension=ext, like=setup)
 
 
 def _bottom_tape(setup, z, ext):
@@ -911,7 +913,7 @@ def _length_setup(std, fs, fz, L, std_m, targets):
         if abs(miss) < 0.05:
             break
         ext -= miss
-        setup = prepare_scaling(std, fs, fz, L, toe_extension=ext)
+        setup = prepare_scaling(std, fs, fz, L, toe_extension=ext, like=setup)
     return setup
 
 

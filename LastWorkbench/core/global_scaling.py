@@ -307,8 +307,10 @@ class ScalingSetup:
 
 
 def prepare_scaling(last, foot_sections, foot_z, foot_length, toe_extension=None,
-                    where="global scaling"):
-    """The target-independent part of 4.1 (see ScalingSetup)."""
+                    where="global scaling", like=None):
+    """The target-independent part of 4.1 (see ScalingSetup).  like: an earlier setup of
+    the same last and foot length whose last-only part (shape points, refit matrices,
+    two thirds of the work) is reused, when only the toe extension changes."""
     t0 = time.perf_counter()
     lz = last_feature_z(last)
     fz = {k: float(v) for k, v in foot_z.items() if k in PLANES + ("H",) and k != "O'"}
@@ -320,21 +322,26 @@ def prepare_scaling(last, foot_sections, foot_z, foot_length, toe_extension=None
     secs = last.sections
     zl = last.z
     zc = zmap(zl)
-    cents = np.array([polar.section_centroid(s) for s in secs])
-    axis_l = polar.common_axis(zl, cents)
     n = len(secs)
-    P = np.empty((n, polar.N_ANGLES, 2))
-    A = np.empty((n, 2))
-    for i, s in enumerate(secs):
-        A[i] = polar.axis_point(axis_l, zl[i])
-        P[i] = polar.shape_points(s, A[i])[0]
-    th = polar.angles()
-    D = np.broadcast_to(np.stack([np.cos(th), np.sin(th)], 1), P.shape)
-    bottom = P[:, 0, :].copy()
-    top_y, bot_y = P[..., 1].max(axis=1), P[..., 1].min(axis=1)
+    if like is not None and like.last is last and like.L == L:
+        P, D, A, bottom = like.P, like.D, like.A, like.bottom
+        top_y, bot_y, m0, size, refit = like.top_y, like.bot_y, like.m0, like.size, like.refit
+    else:
+        cents = np.array([polar.section_centroid(s) for s in secs])
+        axis_l = polar.common_axis(zl, cents)
+        P = np.empty((n, polar.N_ANGLES, 2))
+        A = np.empty((n, 2))
+        for i, s in enumerate(secs):
+            A[i] = polar.axis_point(axis_l, zl[i])
+            P[i] = polar.shape_points(s, A[i])[0]
+        th = polar.angles()
+        D = np.broadcast_to(np.stack([np.cos(th), np.sin(th)], 1), P.shape)
+        bottom = P[:, 0, :].copy()
+        top_y, bot_y = P[..., 1].max(axis=1), P[..., 1].min(axis=1)
+        m0 = _vector_measures(P, sole, bx=bottom[:, 0])
+        size = m0[:, 0] / (2 * np.pi)
+        refit = None
     bx = bottom[:, 0]
-    m0 = _vector_measures(P, sole, bx)
-    size = m0[:, 0] / (2 * np.pi)
     # the foot, section by section, lifted onto the last's bottom, moved in x so that its
     # footprint midline follows the last's (one rigid shift, the median between G and E,
     # behind the joints: a bunion does not push the foot sideways), clipped at the top
@@ -351,7 +358,8 @@ def prepare_scaling(last, foot_sections, foot_z, foot_length, toe_extension=None
             fm[i] = section_measures(g, sole, bx[i])
     if np.isfinite(fm[:, 0]).sum() < 4:
         raise LastWBError(where, "the foot covers fewer than 4 of the last's sections")
-    refit = [_refit_matrices(s) for s in secs]
+    if refit is None:
+        refit = [_refit_matrices(s) for s in secs]
     return ScalingSetup(last, zl, zc, lz, fz, L, P, D, A, bottom, top_y, bot_y, m0, size, fm, dy,
                         refit, dx, time.perf_counter() - t0)
 
