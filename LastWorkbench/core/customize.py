@@ -467,19 +467,24 @@ def _designer_constraints(cs, pts, us, dirs):
 
 
 def make_room(sections, foot_sections, foot_z, st, pose, top_y, L, blend_length=BLEND_LENGTH,
-              use_weights=True, designer=None):
+              use_weights=True, designer=None, shapes=None):
     """4.2 on every section where the posed foot + required clearance is outside it: one
     minimum-energy change (points and weights) with constraints at the violation's maxima,
     then a control-points-only touch-up where the beam sagged between them (a second
     weight change would compound the first).  designer: load_designer_constraints()
-    output, applied in the same change.  Returns (sections, per-section summaries)."""
+    output, applied in the same change; shapes: (axis, shape points, their parameters)
+    of these sections when the caller has them (shape_point_grid(..., with_params=True)
+    about the sections' centroid axis).  Returns (sections, per-section summaries)."""
     out = list(sections)
     z = np.array([float(s.poles[0, 2]) for s in sections])
     req = required_clearance(z, foot_z, st)
     keep = girth_kept(z, foot_z, st)
     info = []
-    cents = np.array([polar.section_centroid(s) for s in sections])
-    axis = polar.common_axis(z, cents)
+    if shapes is None:
+        axis = _axis(sections)
+        grid = params = None
+    else:
+        axis, grid, params = shapes
     th = polar.angles()
     dirs = np.stack([np.cos(th), np.sin(th)], 1)
     own = _designer_for(designer, z)
@@ -499,7 +504,12 @@ def make_room(sections, foot_sections, foot_z, st, pose, top_y, L, blend_length=
         if z[i] < foot_z["I"] + INSTEP * L:
             rf[(a[1] + rf * dirs[:, 1]) > top_y[i] - TOP_GAP] = np.nan   # the leg, through the throat
         c2 = ClosedNurbs(curve.poles[:, :2], curve.knots, curve.degree, curve.weights)
-        v, pts, us = _violation(c2, a, rf, req[i], top_y[i], dirs)
+        if grid is None:
+            v, pts, us = _violation(c2, a, rf, req[i], top_y[i], dirs)
+        else:
+            pts, us = grid[i, :, :2], params[i]
+            v = rf + req[i] - np.einsum("ij,ij->i", pts - a, dirs)
+            v[~np.isfinite(v)] = -np.inf
         worst0 = float(v.max())
         if worst0 <= VIOLATION_TOL:
             continue
@@ -776,12 +786,12 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         res = timed("global_scaling_4_1", global_scaling, std, fs, fz, L, deltas, anchors, setup=setup)
         scaled = res.sections
         axis0 = _axis(scaled)
-        grid0 = shape_point_grid(scaled, axis0)
+        grid0, us0 = shape_point_grid(scaled, axis0, with_params=True)
         pose = pose_foot(grid0, fs, fz, L, res.foot_dx)
         top0 = grid0[..., 1].max(axis=1)
         # the rounds change control points only (3x faster); the weights come in at the end
         sections, info = timed("local_modification_4_2", make_room, scaled, fs, fz, st, pose, top0,
-                               L, use_weights=False, designer=designer)
+                               L, use_weights=False, designer=designer, shapes=(axis0, grid0, us0))
         heel, toe = _ends(sections, std, res)
         # the bottom length (a third of the measuring) in the first round: its miss moves
         # the toe end, which the other anchors hardly change
@@ -795,7 +805,7 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         worst = max(abs(e) for e in err.values())
         if best is None or worst < best["worst"] - 0.05:
             best, stale = dict(worst=worst, res=res, scaled=scaled, pose=pose, top=top0,
-                               deltas=dict(deltas), grid=grid0, axis=axis0, round=rnd), 0
+                               deltas=dict(deltas), grid=grid0, us=us0, axis=axis0, round=rnd), 0
         else:
             stale += 1
         if worst <= TARGET_TOL or stale >= PATIENCE:
@@ -819,13 +829,13 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
             res = timed("global_scaling_4_1", global_scaling, std, fs, fz, L, deltas, anchors,
                         setup=setup)
             axis0 = _axis(res.sections)
-            grid0 = shape_point_grid(res.sections, axis0)
+            grid0, us0 = shape_point_grid(res.sections, axis0, with_params=True)
             pose, top0 = pose_foot(grid0, fs, fz, L, res.foot_dx), grid0[..., 1].max(axis=1)
         else:
             res, pose, top0 = best["res"], best["pose"], best["top"]
-            grid0, axis0 = best["grid"], best["axis"]
+            grid0, us0, axis0 = best["grid"], best["us"], best["axis"]
         secs, inf = timed("local_modification_4_2", make_room, res.sections, fs, fz, st, pose,
-                          top0, L, use_weights=True, designer=designer)
+                          top0, L, use_weights=True, designer=designer, shapes=(axis0, grid0, us0))
         hl, tt = _ends(secs, std, res)
         m, _ = timed("measure_rounds", measure_custom, secs, hl, tt, seg.side, L, ball_z,
                      grid=grid_after_room(secs, res.sections, grid0, axis0))

@@ -129,8 +129,14 @@ def _mesh(vertices, faces, where):
     f = np.asarray(faces, np.int64)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) < 100:
         raise InputError(where, "need a mesh of at least 100 vertices")
-    used = np.unique(f)                 # vertices no face uses are not on the surface
-    return v[used], np.searchsorted(used, f)
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise InputError(where, "a face refers to a vertex the mesh does not have")
+    used = np.zeros(len(v), bool)       # vertices no face uses are not on the surface
+    used[f.ravel()] = True
+    if used.all():
+        return v, f
+    new = np.cumsum(used) - 1
+    return v[used], new[f]
 
 
 def section_at_z(vertices, faces, z):

@@ -34,14 +34,16 @@ class SkinNet:
     capped: tuple = (False, False)   # (heel, toe): the net closes on the end point itself
 
 
-def shape_point_grid(sections, axis, n_angles=polar.N_ANGLES):
-    """(n_sections, n_angles, 3) shape points of closed sections (ClosedNurbs at their z)."""
-    grid = []
+def shape_point_grid(sections, axis, n_angles=polar.N_ANGLES, with_params=False):
+    """(n_sections, n_angles, 3) shape points of closed sections (ClosedNurbs at their z);
+    with_params: also their curve parameters (n_sections, n_angles), for 4.2."""
+    grid, params = [], []
     for curve in sections:
         z = float(curve.poles[0, 2]) if curve.poles.shape[1] == 3 else 0.0
-        pts, _, _ = polar.shape_points(curve, polar.axis_point(axis, z), n_angles)
+        pts, us, _ = polar.shape_points(curve, polar.axis_point(axis, z), n_angles)
         grid.append(np.c_[pts, np.full(len(pts), z)])
-    return np.array(grid)
+        params.append(us)
+    return (np.array(grid), np.array(params)) if with_params else np.array(grid)
 
 
 def v_knots_for(z, spacing, end_refine=3):
