@@ -47,6 +47,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import convolve1d, maximum_filter1d, minimum_filter1d
 from scipy.spatial import cKDTree
 
 from . import polar
@@ -89,6 +90,7 @@ JOINT_TOL = 2.0           # mm a MTP joint may press into a zero-allowance ball 
 VIOLATION_TOL = 0.2       # mm: smaller violations are left alone
 MARGIN = 0.1              # mm added to each displacement so the foot clears, not touches
 TOP_GAP = 1.0             # mm under the last's top where the foot is taken as cut (the leg)
+ROOM_SMOOTH_MM = 6.0      # half-width along z of smooth_room (4.3's V smoothing of 4.2's room)
 TOE_TIP_GAP = 3.0         # mm behind the toe tip where sectional room stops being asked
 MEASURE_RING = 180        # points per ring of the measuring mesh (the shape points' angles)
 MEASURE_DZ = 1.0          # mm between its rings (the rounds and the report alike: the
@@ -220,6 +222,38 @@ def grid_after_room(sections, scaled, grid0, axis0):
             pts, _, _ = polar.shape_points(s, polar.axis_point(axis0, z))
             rows.append(np.c_[pts, np.full(len(pts), z)])
     return np.array(rows)
+
+
+def smooth_room(grid, grid0, axis0, kept=None, half_mm=ROOM_SMOOTH_MM):
+    """4.3's smoothing of the shape points in V, applied to what 4.2 changed: the room
+    (radial change against the scaled last's shape points grid0, on the same rays about
+    axis0) along z.  Each section's change is a minimum-energy bulge at its own
+    violation maxima, so neighbouring sections bulge at different angles, and the toe
+    box rippled by up to 1.7 mm from one section to the next.  The dips between are
+    filled: a morphological closing over +-half_mm (a running maximum, then a running
+    minimum), softened by a triangular mean kept under the closing and never taken below
+    4.2's own room, so the room only grows, and only between changes 4.2 made (no room
+    spreads past where it ends).  kept: the rows whose girth 4.2 kept (girth_kept) stay as 4.2 left them."""
+    z = grid0[:, 0, 2]
+    a = np.array([polar.axis_point(axis0, zz) for zz in z])
+    th = polar.angles(grid0.shape[1])
+    dirs = np.stack([np.cos(th), np.sin(th)], 1)
+    r0 = np.einsum("sij,ij->si", grid0[..., :2] - a[:, None, :], dirs)
+    d = np.einsum("sij,ij->si", grid[..., :2] - a[:, None, :], dirs) - r0
+    if len(z) < 3 or not np.any(d > 1e-9):
+        return grid
+    w = max(int(round(half_mm / float(np.median(np.diff(z))))), 1)
+    tri = np.r_[np.arange(1, w + 2), np.arange(w, 0, -1)].astype(float)
+    tri /= tri.sum()
+    up = np.maximum(d, 0.0)
+    closed = minimum_filter1d(maximum_filter1d(up, 2 * w + 1, axis=0, mode="nearest"),
+                              2 * w + 1, axis=0, mode="nearest")
+    soft = np.maximum(np.minimum(convolve1d(closed, tri, axis=0, mode="nearest"), closed), up)
+    new = d + (soft - up)
+    if kept is not None:
+        new[kept] = d[kept]
+    r = r0 + new
+    return np.concatenate([a[:, None, :] + r[..., None] * dirs, grid0[..., 2:]], axis=2)
 
 
 def _ends(sections, std_last, scaling):
@@ -796,7 +830,9 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         # the bottom length (a third of the measuring) in the first round: its miss moves
         # the toe end, which the other anchors hardly change
         m, _ = timed("measure_rounds", measure_custom, sections, heel, toe, seg.side, L, ball_z,
-                     bottom=rnd == 0, grid=grid_after_room(sections, scaled, grid0, axis0))
+                     bottom=rnd == 0,
+                     grid=smooth_room(grid_after_room(sections, scaled, grid0, axis0), grid0, axis0,
+                                      kept=girth_kept(grid0[:, 0, 2], fz, st)))
         err = {k: float(m[k] - targets[k]) for k in LOOP_KEYS + ("last_bottom_length",)
                if k in targets and k in m}
         history.append({k: round(v, 3) for k, v in err.items()})
@@ -837,8 +873,9 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         secs, inf = timed("local_modification_4_2", make_room, res.sections, fs, fz, st, pose,
                           top0, L, use_weights=True, designer=designer, shapes=(axis0, grid0, us0))
         hl, tt = _ends(secs, std, res)
-        m, _ = timed("measure_rounds", measure_custom, secs, hl, tt, seg.side, L, ball_z,
-                     grid=grid_after_room(secs, res.sections, grid0, axis0))
+        grid = smooth_room(grid_after_room(secs, res.sections, grid0, axis0), grid0, axis0,
+                           kept=girth_kept(grid0[:, 0, 2], fz, st))
+        m, _ = timed("measure_rounds", measure_custom, secs, hl, tt, seg.side, L, ball_z, grid=grid)
         err = {k: float(m[k] - targets[k]) for k in LOOP_KEYS + ("last_bottom_length",)
                if k in targets and k in m}
         history.append({"final": True, **{k: round(v, 3) for k, v in err.items()}})
@@ -847,7 +884,7 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
         worst = max(abs(e) for e in err.values())
         if final is None or worst < final["worst"]:
             final = dict(worst=worst, res=res, pose=pose, sections=secs, info=inf, m=m,
-                         heel=hl, toe=tt, top=top0)
+                         heel=hl, toe=tt, top=top0, grid=grid, axis=axis0)
         if worst <= FINAL_TOL:
             break
         corrector.step(deltas, err)
@@ -858,7 +895,9 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
     lap("scale_modify")
     detail = {**{k: round(v, 3) for k, v in spent.items()}, "rounds": len(history)}
 
-    grid = shape_point_grid(sections, _axis(sections))
+    # 4.3 on the shape points 4.2 left, about the scaled last's axis and smoothed in V
+    # (smooth_room): the same points the last was measured by
+    grid, axis_s = final["grid"], final["axis"]
     net = _skin(grid, (heel, toe))
     lap("skin")
     md = dict(std.metadata)
@@ -866,11 +905,9 @@ def _customize(foot_scan, shoe_type, last, last_db, overrides, progress, designe
                "source": "customized"})
     custom = StandardLast(sections, md, "custom last")
     # clearance along the rays 4.2 worked on (the scaled last's axis), with its pose
-    axis_s = _axis(scaled)
-    rays = shape_point_grid(sections, axis_s)
+    rays = grid
     axis_pts = np.array([polar.axis_point(axis_s, z) for z in rays[:, 0, 2]])
-    rf, fgrid = foot_in_last(rays, axis_pts, fs, pose, shape_point_grid(scaled, axis_s)[..., 1].max(axis=1),
-                             fz["I"] + INSTEP * L)
+    rf, fgrid = foot_in_last(rays, axis_pts, fs, pose, final["top"], fz["I"] + INSTEP * L)
     rl = np.linalg.norm(rays[..., :2] - axis_pts[:, None, :], axis=2)
     clearance = _fill_3d(rl - rf, rays, fit, pose, res)
     lap("measure")

@@ -209,3 +209,31 @@ def test_designer_constraints(hv):
                   designer=load_designer_constraints([{"z": 900.0, "angle": 0, "displacement": 1}]))
     with pytest.raises(InputError, match="angle"):
         load_designer_constraints([{"z": 100.0, "displacement": 1}])
+
+
+def test_smooth_room_fills_dips_and_never_takes_room():
+    """4.3's V smoothing of 4.2's room on a synthetic stack: room that jumps between
+    neighbouring sections (0, 2, 0.5, 2 ... mm) is filled to a smooth hump, never below
+    what 4.2 made, nothing spreads past the last section with room, and kept rows stay."""
+    from LastWorkbench.core.customize import smooth_room
+    th = polar.angles()
+    dirs = np.stack([np.cos(th), np.sin(th)], 1)
+    z = np.arange(0.0, 100.0, 2.0)
+    axis = polar.common_axis(z, np.zeros((len(z), 2)))
+    r0 = np.full((len(z), len(th)), 40.0)
+    room = np.zeros_like(r0)
+    band = (z >= 30) & (z <= 60)
+    jag = np.where(np.arange(len(z)) % 2 == 0, 2.0, 0.5)
+    room[band] = jag[band, None] * np.clip(np.cos(th - 0.5), 0, None)[None, :]
+    room[z == 20.0] = -0.3                                    # a take-back row, kept
+    grid = lambda r: np.concatenate([r[..., None] * dirs, np.broadcast_to(z[:, None, None], r.shape + (1,))], 2)
+    out = smooth_room(grid(r0 + room), grid(r0), axis, kept=(z == 20.0))
+    d = np.einsum("sij,ij->si", out[..., :2], dirs) - r0
+    assert np.all(d >= room - 1e-9)                            # never less room
+    inner = band & (z > 34) & (z < 56)
+    j = int(np.argmin(np.abs(th - 0.5)))
+    assert np.ptp(room[inner, j]) == pytest.approx(1.5, abs=1e-3)
+    assert np.ptp(d[inner, j]) < 0.3                          # the dips are filled
+    assert np.all(np.abs(d[(z < 30) & (z != 20.0)]) < 1e-9)   # nothing before the room...
+    assert np.all(np.abs(d[z > 60]) < 1e-9)                   # ...or after it
+    assert np.allclose(d[z == 20.0], -0.3)                    # the kept row as 4.2 left it
