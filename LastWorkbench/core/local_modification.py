@@ -33,8 +33,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bspline import ClosedNurbs
+from .bspline import ClosedNurbs, PeriodicBasis
 from .errors import LastWBError
+from .polygon import curve_is_simple
 
 
 @dataclass
@@ -250,8 +251,25 @@ def _weights_descent(original, start, constraints, targets, blend_length, iterat
     return best
 
 
+# A change is refused, with a reason, rather than returned when it does not meet every
+# constraint to MET mm, when it moves the section anywhere by more than SPREAD times the
+# largest change asked plus SPREAD_MM (constraints too close for the section's poles give
+# a wild minimum-energy change: a 1 mm change moved one by 54 mm), or when the changed
+# section, sampled CHECK_SAMPLES times, crosses itself (two changes 0.5 mm apart and
+# 19 mm different, a 1 mm slide 0.5 mm from a held point: no section meets them unfolded).
+MET = 1e-6
+SPREAD, SPREAD_MM = 2.0, 2.0
+MOVE_SAMPLES = 400
+CHECK_SAMPLES = 720
+# refine_knots: before the change is refused, knots are inserted around the constraints,
+# REFINE_STEPS[0] x the blend length apart out to REFINE_REACH blend lengths on either
+# side, then (if that fails too) REFINE_STEPS[1] x the blend length apart
+REFINE_STEPS = (0.5, 0.25)
+REFINE_REACH = 2.0
+
+
 def modify_section(curve, constraints, use_weights=True, blend_length=12.0, iterations=6,
-                   where="section", keep_length=False, energy=True):
+                   where="section", keep_length=False, energy=True, refine_knots=False):
     """Apply point constraints to a closed section by the minimum strain-energy change of
     control points and weights (use_weights=False: control points only).
 
@@ -259,7 +277,12 @@ def modify_section(curve, constraints, use_weights=True, blend_length=12.0, iter
     the integral).
     keep_length: the section's perimeter stays as it was (to LENGTH_TOL): where the
     room is made at a joint whose girth is targeted, the girth the room adds is taken
-    back where the change is cheapest, not by scaling the whole section down."""
+    back where the change is cheapest, not by scaling the whole section down.
+    refine_knots: where the change on the section's own knots fails (see MET, SPREAD,
+    CHECK_SAMPLES), knots are inserted around the constraints (the section itself does
+    not change) and the change made again: constraints a few mm apart then have poles
+    of their own.  The result then has more poles than `curve`.
+    A change that still fails is refused with LastWBError saying why."""
     if not constraints:
         return Modification(curve, 0.0, 0.0, float(curve.weights.min()), float(curve.weights.max()))
     n, dim = curve.poles.shape
@@ -268,6 +291,36 @@ def modify_section(curve, constraints, use_weights=True, blend_length=12.0, iter
             raise LastWBError(where, f"constraint displacement must be {dim} finite numbers")
     if blend_length <= 0:
         raise LastWBError(where, f"blend length must be positive, got {blend_length}")
+    args = (use_weights, blend_length, iterations, where, keep_length, energy)
+    first = None
+    try:
+        m = _modify(curve, constraints, *args)
+        first = _fault(curve, constraints, m, where)
+        if first is None:
+            return m
+    except LastWBError as exc:
+        if not refine_knots:
+            raise
+        first = exc
+    if refine_knots:
+        for step in REFINE_STEPS:
+            finer = refine_around(curve, [c.u for c in constraints], step * blend_length,
+                                  REFINE_REACH * blend_length)
+            if finer is None:
+                continue
+            try:
+                m = _modify(finer, constraints, *args)
+            except LastWBError:
+                continue
+            if _fault(curve, constraints, m, where) is None:
+                m.notes.append(f"{len(finer.poles) - n} knots inserted around the constraints")
+                return m
+    raise first
+
+
+def _modify(curve, constraints, use_weights, blend_length, iterations, where, keep_length, energy):
+    """The change itself (paper eq. 7, then the weight descent), unchecked."""
+    n, dim = curve.poles.shape
     us = np.array([c.u for c in constraints])
     _, (p0, p1, p2) = _linear_maps(curve, us)
     targets = [(p0[i] + np.asarray(c.displacement, float), p1[i], p2[i]) for i, c in enumerate(constraints)]
@@ -289,3 +342,73 @@ def modify_section(curve, constraints, use_weights=True, blend_length=12.0, iter
             notes.append(f"perimeter kept to {miss:+.3f} mm")
     e = strain_energy_change(curve, new, blend_length) if energy else float("nan")
     return Modification(new, residual, e, float(new.weights.min()), float(new.weights.max()), notes)
+
+
+def _closest(curve, constraints):
+    """The two constraints nearest each other along the girth: (mm apart, mm of change
+    between them)."""
+    if len(constraints) < 2:
+        return None
+    scale = section_length(curve) / curve.period          # parameter -> mm of girth
+    us = np.array([c.u for c in constraints])
+    d = np.abs(us[:, None] - us[None, :])
+    d = np.minimum(d, curve.period - d) * scale
+    np.fill_diagonal(d, np.inf)
+    i, j = np.unravel_index(np.argmin(d), d.shape)
+    dd = np.linalg.norm(np.asarray(constraints[i].displacement) - constraints[j].displacement)
+    return float(d[i, j]), float(dd)
+
+
+def _fault(curve, constraints, m, where):
+    """Why the change m of `curve` cannot be used (a LastWBError), or None."""
+    def refuse(problem):
+        pair = _closest(curve, constraints)
+        near = (f"; the nearest constraints are {pair[0]:.1f} mm apart along the girth and ask "
+                f"for changes {pair[1]:.1f} mm apart" if pair else "")
+        return LastWBError(where, problem.format(near=near))
+
+    if not (np.isfinite(m.curve.poles).all() and np.isfinite(m.curve.weights).all()):
+        return refuse("the change is not finite{near}")
+    if not m.residual <= MET:
+        return refuse(f"the constraints are met only to {m.residual:.2g} mm{{near}}")
+    u = curve.knots[0] + curve.period * np.arange(MOVE_SAMPLES) / MOVE_SAMPLES
+    moved = float(np.linalg.norm(m.curve.evaluate(u) - curve.evaluate(u), axis=1).max())
+    asked = max(float(np.linalg.norm(c.displacement)) for c in constraints)
+    if moved > SPREAD * asked + SPREAD_MM:
+        return refuse(f"a change of {asked:.1f} mm would move the section by {moved:.0f} mm "
+                      f"elsewhere{{near}}: too close for a section of {len(m.curve.poles)} poles")
+    if not curve_is_simple(m.curve, CHECK_SAMPLES):
+        return refuse("the change would fold the section over itself (it would cross itself){near}")
+    return None
+
+
+def refine_around(curve, us, step, reach):
+    """The same curve with knots inserted every `step` (parameter units, about mm of
+    girth) within `reach` of each parameter in us, none nearer than step/4 to another
+    knot.  Exact: the refined spline space holds the old curve, whose homogeneous
+    coordinates are solved for in it by least squares (to rounding).  None if nothing
+    could be inserted."""
+    b = curve.basis
+    t0, period = curve.knots[0], curve.period
+    new = []
+    for u in us:
+        new.append(u + step * np.arange(-np.floor(reach / step), np.floor(reach / step) + 1))
+    new = np.sort(np.mod(np.concatenate(new) - t0, period) + t0)
+    gap = 0.25 * step
+    kept = list(curve.knots)
+    for x in new:
+        d = np.abs(np.asarray(kept) - x)
+        d = np.minimum(d, period - d)
+        if d.min() >= gap:
+            kept.append(x)
+    if len(kept) == len(curve.knots):
+        return None
+    t = np.sort(np.array(kept))
+    t = t[t < t0 + period - 1e-12]
+    t = np.r_[t, t0 + period]
+    fine = PeriodicBasis(t, curve.degree)
+    w = np.linspace(0.05, 0.95, curve.degree + 3)
+    uu = (t[:-1, None] + np.diff(t)[:, None] * w[None, :]).ravel()
+    h = b.evaluate(curve.homogeneous, b.wrap(uu))
+    ph = np.linalg.lstsq(fine.design(uu), h, rcond=None)[0]
+    return ClosedNurbs(ph[:, :-1] / ph[:, -1:], t, curve.degree, ph[:, -1].copy())

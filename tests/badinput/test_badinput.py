@@ -26,18 +26,10 @@ COMMANDS = {
                                     "--out", out / "last"],
 }
 
-# Known gaps in modules this helper does not own (core/fit.py, scanfit, sections, polar):
-# strict, so the test says when they are fixed.
-KNOWN = {
-    ("box_cloud_xyz", "fit"): "fit_scan has no foot-plausibility check: a box's sections are "
-                              "fitted (up to 34 mm off the points) and written, exit 0 "
-                              "(segment refuses it)",
-    ("open_sections_stl", "fit"): "fit bridges the missing sole as a hole; a scan without a sole "
-                                  "is fitted and written (segment refuses it)",
-    ("self_intersecting_stl", "fit"): "zero-area (figure-eight) sections: core/polar.py divides by "
-                                      "the area and prints numpy RuntimeWarnings on stderr; the "
-                                      "CLI refuses the NaN but not in one line",
-}
+# Known gaps, as strict xfails {(case, command): reason}: the test then says when they are
+# fixed.  None left: core/scanfit.py refuses a box and a scan without its sole before
+# fitting (check_foot_like), core/fit.py a section that crosses itself.
+KNOWN = {}
 
 
 @pytest.fixture(scope="module")

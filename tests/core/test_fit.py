@@ -97,3 +97,47 @@ def test_no_knots_crowd_and_no_swing_between_points():
     spacing = np.median(np.linalg.norm(np.diff(pts, axis=0), axis=1))
     assert np.diff(r.curve.knots).min() >= 0.9 * MIN_GAP_FRACTION * spacing
     assert r.max_between <= max(2.0 * r.max_deviation, 0.1) + 0.05
+
+
+def _circle(m, r):
+    t = np.linspace(0, 2 * np.pi, m, endpoint=False)
+    return np.c_[r * np.cos(t), r * np.sin(t)]
+
+
+@pytest.mark.parametrize("m, r, tol", [(12, 10.0, 0.02), (32, 33.0, 0.005), (21, 40.0, 0.01)])
+def test_sparse_section_meets_the_tolerance(m, r, tol):
+    """Too few points for a noise estimate: the tolerance is met (once 'max poles' with
+    poles capped at half the points, or a 'noise floor' that was the circle's curvature)."""
+    q = _circle(m, r)
+    res = fit_closed_section(q, tol)
+    assert res.stopped == "tolerance" and res.max_deviation <= tol
+    # the true distance of the points to the curve, and the curve stays on the circle
+    from ..properties.test_fit_property import distance_to_curve
+    assert distance_to_curve(res.curve, q).max() <= tol * 1.01 + 1e-6
+    rad = np.linalg.norm(res.curve.sample(2000), axis=1)
+    assert np.abs(rad - r).max() < max(0.02 * r, 0.2)
+    assert res.noise_sigma == 0.0
+
+
+def test_figure_eight_is_refused():
+    t = np.linspace(0, 2 * np.pi, 160, endpoint=False)
+    eight = np.c_[50 * np.sin(t), 30 * np.sin(t) * np.cos(t)]
+    with pytest.raises(FitError, match="crosses itself") as info:
+        fit_closed_section(eight, 0.05, where="tube.stl: section z=8.0 mm")
+    assert str(info.value).startswith("tube.stl: section z=8.0 mm: ") and "\n" not in str(info.value)
+
+
+def test_fit_that_would_cross_itself_is_smoothed_instead():
+    """Bunched noisy points (pairs almost on each other, noise across them): the adaptive
+    fit once folded a span back over them (a small loop); the result now does not cross
+    itself and stays within a few noise sigmas."""
+    from LastWorkbench.core.polygon import curve_is_simple, is_simple
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False) + 0.9 * rng.uniform(0, 2 * np.pi / 300, 300)
+    t = np.sort(np.mod(t, 2 * np.pi))
+    r = 24 * (1 + 0.2 * np.cos(5 * t + 1.0) - 0.12 * np.cos(2 * t))
+    q = np.c_[r * np.cos(t), r * np.sin(t)] + rng.normal(0, 0.05, (300, 2))
+    assert is_simple(q)
+    res = fit_closed_section(q, 0.02)
+    assert curve_is_simple(res.curve, 4000)
+    assert res.stopped == "noise floor" and res.max_deviation <= 6 * 0.05

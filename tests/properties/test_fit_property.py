@@ -2,12 +2,12 @@
 the tolerance (or at the noise, which it says), or refused with FitError; never NaN."""
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, example, given, settings
+from hypothesis import HealthCheck, Phase, assume, example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from LastWorkbench.core.errors import FitError
-from LastWorkbench.core.fit import fit_closed_section
+from LastWorkbench.core.fit import dense_enough_for_noise, fit_closed_section
 
 from .polygon import is_simple
 
@@ -59,7 +59,10 @@ def _fit(pts, tolerance, param):
         return fit_closed_section(pts, tolerance, parametrization=param)
     except FitError as exc:
         assert "\n" not in str(exc) and str(exc).startswith("section: ")
-        assert len(pts) < 8, f"a {len(pts)}-point star-shaped curve was refused: {exc}"
+        # too few points, or noise that folds the points themselves over (no simple curve
+        # follows them); a simple star-shaped polygon of 8 points or more is always fitted
+        crossing = "crosses itself" in str(exc) and not is_simple(pts)
+        assert len(pts) < 8 or crossing, f"a {len(pts)}-point star-shaped curve was refused: {exc}"
         return None
 
 
@@ -92,9 +95,6 @@ BUNCHED_NOISY = star(23.470766, [-0.129076, -0.168669, 0.027446, 0.034927, 0.239
                      0.494764)
 
 
-@pytest.mark.xfail(strict=True, reason="core/fit.py: the fitted curve can cross itself where the "
-                   "data cannot (a star-shaped polygon): a 21-point lumpy section ('max poles', "
-                   "25 mm off) and a 327-point section with bunched noisy points (a small loop)")
 @settings(PROPERTY, phases=[Phase.explicit, Phase.generate])
 @example(curve=LUMPY_SPARSE, tolerance=0.02, param="chord")
 @example(curve=BUNCHED_NOISY, tolerance=0.02, param="chord")
@@ -102,7 +102,7 @@ BUNCHED_NOISY = star(23.470766, [-0.129076, -0.168669, 0.027446, 0.034927, 0.239
        param=st.sampled_from(["chord", "centripetal"]))
 def test_fitted_section_does_not_cross_itself(curve, tolerance, param):
     pts, _ = curve
-    assert is_simple(pts)                # the data's polygon does not
+    assume(is_simple(pts))               # the data's polygon does not (noise can make it)
     r = _fit(pts, tolerance, param)
     if r is not None:
         assert is_simple(r.curve.sample(720)), "the fitted section crosses itself"
@@ -113,19 +113,46 @@ def _circle(m, r, t0=0.0, t1=2 * np.pi):
     return np.c_[r * np.cos(t), r * np.sin(t)], 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="core/fit.py, sparse sections: returns stopped='max poles' "
-                   "with the tolerance unmet (poles capped at m//2), and on noiseless data takes "
-                   "curvature for noise (a 32-point circle r 33 mm: 'noise floor' sigma 0.0086, "
-                   "0.02 mm off whatever the tolerance) instead of meeting it or raising FitError")
 @settings(PROPERTY, phases=[Phase.explicit, Phase.generate])     # no shrinking: they are known
 @example(curve=_circle(12, 10.0, 0.17, 6.6), tolerance=0.02, param="centripetal")
 @example(curve=_circle(32, 33.0), tolerance=0.005, param="chord")
+@example(curve=LUMPY_SPARSE, tolerance=0.02, param="chord")
 @given(curve=star_curves(), tolerance=st.sampled_from([0.02, 0.05, 0.2]),
        param=st.sampled_from(["chord", "centripetal"]))
 def test_fit_meets_the_tolerance_or_refuses(curve, tolerance, param):
+    """Within the tolerance, or at a noise floor it can account for; a sparse section
+    (too few or too far apart points for a noise estimate) always within the tolerance:
+    it once stopped at 'max poles' (poles capped at half the points) or took curvature
+    for noise (the 32-point circle: 'noise floor' sigma 0.0086, 0.02 mm off)."""
     pts, noise = curve
     r = _fit(pts, tolerance, param)
     if r is not None:
         assert r.stopped in ("tolerance", "noise floor"), (r.stopped, r.max_deviation, len(pts))
         if r.stopped == "noise floor":
-            assert r.max_deviation <= tolerance + 6 * noise, (r.max_deviation, r.noise_sigma)
+            assert r.max_deviation <= tolerance + 6 * r.noise_sigma, (r.max_deviation, r.noise_sigma)
+        if not dense_enough_for_noise(pts, 8):
+            assert r.stopped == "tolerance" and r.max_deviation <= tolerance, (r.stopped, r.max_deviation)
+
+
+# noiseless, 165 points 0.9 mm apart: estimate_noise reads the lumps as 0.018 mm of noise
+LUMPS_AS_NOISE = star(23.315795, [0.007224, -0.125212, -0.078586, 0.158661, -0.05092, 0.142206],
+                      [0.084756, 6.279026, 6.002116, 4.263146, 1.236624, 4.126989], 165, 1807292818,
+                      0.0, 0.0)
+
+
+@pytest.mark.xfail(strict=True, reason="core/fit.py estimate_noise: on a densely sampled lumpy "
+                   "section without noise the 4th differences at 2.5 mm are the lumps' curvature "
+                   "(0.018 mm 'noise' on a 23 mm star: 'noise floor' 0.073 mm off at tolerance "
+                   "0.02). No test on the data alone told that curvature from the scans' noise "
+                   "(two lags, a nested-model test on one more round of knots: the samples' and "
+                   "simulated scans' noise-floor stops score as high), and the estimate steers "
+                   "every fit, the standard lasts' included, so it is left as it is")
+@settings(PROPERTY, phases=[Phase.explicit, Phase.generate])
+@example(curve=LUMPS_AS_NOISE, tolerance=0.02, param="chord")
+@given(curve=star_curves(), tolerance=st.sampled_from([0.02, 0.05, 0.2]),
+       param=st.sampled_from(["chord", "centripetal"]))
+def test_noise_floor_is_the_noise(curve, tolerance, param):
+    pts, noise = curve
+    r = _fit(pts, tolerance, param)
+    if r is not None and r.stopped == "noise floor":
+        assert r.max_deviation <= tolerance + 6 * noise, (r.max_deviation, r.noise_sigma)

@@ -65,13 +65,18 @@ def check(curve, cons, m):
             assert np.allclose(new.evaluate([c.u], 1)[0], curve.evaluate([c.u], 1)[0], atol=1e-5)
     assert m.residual < 1e-6
     assert not self_intersections(new.sample(720)), "the modified section crosses itself"
+    # and it stays a change of this section: nowhere more than twice the largest change + 2 mm
+    u = curve.knots[0] + curve.period * np.arange(1000) / 1000
+    moved = np.linalg.norm(new.evaluate(u) - curve.evaluate(u), axis=1).max()
+    asked = max(np.linalg.norm(c.displacement) for c in cons)
+    assert moved <= 2 * asked + 2.0, (moved, asked)
 
 
-def modify_or_refuse(spec, use_weights, blend, keep_length=False):
+def modify_or_refuse(spec, use_weights, blend, keep_length=False, refine_knots=False):
     cons = constraints(spec)
     try:
         return cons, modify_section(SECTION, cons, use_weights=use_weights, blend_length=blend,
-                                    keep_length=keep_length)
+                                    keep_length=keep_length, refine_knots=refine_knots)
     except LastWBError as exc:
         assert str(exc).startswith("section: ") and "\n" not in str(exc) and len(exc.problem) > 10
         return cons, None
@@ -107,23 +112,48 @@ def test_room_sized_changes_met_or_refused(change, use_weights, keep_length):
         check(SECTION, cons, m)
 
 
-@pytest.mark.xfail(strict=True, reason="core/local_modification.py, designer constraints "
-                   "(any point, up to 20 mm, a few mm apart, tangential parts) are neither "
-                   "refused nor met: two 0.5 mm apart (-15 and +4 mm) are met only to 4e-5 mm; "
-                   "two 6 mm apart (8.6 and 3.4 mm, blend 5 mm), or a 1 mm tangential move 0.5 mm "
-                   "from a fixed point, fold the section into a loop; with a 4 mm blend, a 1 mm "
-                   "radial change next to two held points 7.6 mm apart moves the section 54 mm")
+# designer constraints (any point, up to 20 mm, a few mm apart, tangential parts) once
+# came back unrefused and unmet: two 0.5 mm apart (-15 and +4 mm) met only to 4e-5 mm;
+# two 6 mm apart (8.6 and 3.4 mm, blend 5 mm), or a 1 mm tangential move 0.5 mm from a
+# fixed point, folded the section into a loop; with a 4 mm blend, a 1 mm radial change
+# next to two held points 7.6 mm apart moved the section 54 mm
+FOLDED = [
+    ([(0.4673, -15.32, -2.53, True, False), (0.4653, 4.07, 2.9, True, False)], 11.5),
+    ([(0.7078, 8.64, 4.01, True, False), (0.6844, 3.4, -0.23, False, True)], 5.0),
+    ([(0.0, 0.0, 1.0, False, False), (0.001953125, 0.0, 0.0, False, False)], 4.0),
+    ([(0.8759765625, 0.0, 0.0, False, False), (0.905120849609375, 0.0, 0.0, False, True),
+      (0.93426513671875, 1.0, 0.0, True, True)], 4.0),
+]
+
+
 @settings(PROPERTY, phases=[Phase.explicit, Phase.generate])     # no shrinking: they are known
-@example(spec=[(0.4673, -15.32, -2.53, True, False), (0.4653, 4.07, 2.9, True, False)],
-         use_weights=False, blend=11.5)
-@example(spec=[(0.7078, 8.64, 4.01, True, False), (0.6844, 3.4, -0.23, False, True)],
-         use_weights=False, blend=5.0)
-@example(spec=[(0.0, 0.0, 1.0, False, False), (0.001953125, 0.0, 0.0, False, False)],
-         use_weights=False, blend=4.0)
-@example(spec=[(0.8759765625, 0.0, 0.0, False, False), (0.905120849609375, 0.0, 0.0, False, True),
-               (0.93426513671875, 1.0, 0.0, True, True)], use_weights=False, blend=4.0)
-@given(spec=specs(20.0, 5.0, clustered=True), use_weights=st.booleans(), blend=st.floats(3.0, 30.0))
-def test_any_change_met_or_refused(spec, use_weights, blend):
-    cons, m = modify_or_refuse(spec, use_weights, blend)
+@example(spec=FOLDED[0][0], use_weights=False, blend=FOLDED[0][1], refine=False)
+@example(spec=FOLDED[1][0], use_weights=False, blend=FOLDED[1][1], refine=True)
+@example(spec=FOLDED[2][0], use_weights=False, blend=FOLDED[2][1], refine=True)
+@example(spec=FOLDED[3][0], use_weights=False, blend=FOLDED[3][1], refine=False)
+@given(spec=specs(20.0, 5.0, clustered=True), use_weights=st.booleans(), blend=st.floats(3.0, 30.0),
+       refine=st.booleans())
+def test_any_change_met_or_refused(spec, use_weights, blend, refine):
+    cons, m = modify_or_refuse(spec, use_weights, blend, refine_knots=refine)
     if m is not None:
         check(SECTION, cons, m)
+
+
+def test_folding_constraints_refused_or_met_with_more_knots():
+    """The cases above, one by one: on the section's own 24 poles each is refused with the
+    reason; with refine_knots the two that a smooth section can meet (6 and 8 mm apart)
+    are met, with knots of their own, and the two that fold any section are refused."""
+    met = []
+    for spec, blend in FOLDED:
+        cons = constraints(spec)
+        with pytest.raises(LastWBError, match="mm apart along the girth"):
+            modify_section(SECTION, cons, use_weights=False, blend_length=blend)
+        try:
+            m = modify_section(SECTION, cons, use_weights=False, blend_length=blend, refine_knots=True)
+        except LastWBError:
+            met.append(False)
+            continue
+        check(SECTION, cons, m)
+        assert len(m.curve.poles) > len(SECTION.poles) and "knots inserted" in m.notes[-1]
+        met.append(True)
+    assert met == [False, True, False, True]

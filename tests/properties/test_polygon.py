@@ -17,3 +17,25 @@ def test_simple_and_crossing_polygons():
     loop = np.c_[r * np.cos(t), r * np.sin(t)]
     loop[100:103] = loop[[102, 101, 100]]
     assert not is_simple(loop)
+
+
+def test_core_check_agrees_with_all_pairs():
+    """core/polygon.py (k-d tree candidates, a star-shaped shortcut) finds exactly the
+    crossings the all-pairs check here finds, on random, star-shaped, pinched and
+    gap-bridged polygons."""
+    from LastWorkbench.core import polygon as core
+    rng = np.random.default_rng(11)
+    for k in range(240):
+        n = int(rng.integers(4, 80))
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        r = 5 + rng.uniform(0, 3, n)
+        p = np.c_[r * np.cos(t), r * np.sin(t)]
+        if k % 4 == 1:
+            p = rng.uniform(0, 10, (n, 2))                          # random: mostly crossing
+        elif k % 4 == 2:
+            p[rng.integers(n)] *= rng.uniform(0, 3)                 # a spike, in or out
+        elif k % 4 == 3 and n > 8:
+            p[: n // 3] *= 0.2                                      # a long bridged gap
+        want = set(self_intersections(p))
+        assert {tuple(x) for x in core.self_intersections(p).tolist()} == want, k
+        assert core.is_simple(p) == (not want), k
