@@ -1,7 +1,8 @@
 """Stripe extraction speed on one core: frames per second at 640x480 (issue 5 target >= 100).
 
-Frames are rendered once by the simulator (the sample foot under unit 0's laser), then
-laser_difference + extract run on them in a loop, for both estimators.
+Frames are rendered once by the simulator (the sample foot at the heel cap, mid-foot,
+forefoot and toe cap, every camera under its unit's laser), then laser_difference + extract
+run on them in a loop, for both estimators.
 """
 import os
 import sys
@@ -30,9 +31,12 @@ def main():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     mesh = read_scan(os.path.join(root, "resources", "samples", "foot_right.stl"))
     scene = VirtualScene(cfg, MeshScene(mesh.points, mesh.faces))
+    for c in scene.hw.cameras:          # the ray maps are built once per camera, not per frame
+        c.camera.ray_map()
     t = time.perf_counter()
-    frames = [(scene.frame(k, s, [k]), scene.frame(k, s, [])) for s in (60.0, 160.0, 230.0)
-              for k in range(len(cfg["units"]))]
+    # heel cap (wide, dim grazing stripes), mid-foot, forefoot, toe cap; every camera
+    frames = [(scene.frame(k, s, [c["unit"]]), scene.frame(k, s, [])) for s in (10.0, 60.0, 160.0, 262.0)
+              for k, c in enumerate(cfg["cameras"])]
     render_s = (time.perf_counter() - t) / len(frames)
     h, w = frames[0][0].shape[:2]
     print(f"scan bench: {len(frames)} rendered frame pairs {w}x{h}, render {1000 * render_s:.1f} ms/pair")

@@ -10,15 +10,16 @@ from LastWorkbench.core.errors import InputError, LastWBError
 def load_image_dir(folder, cfg):
     """Images in the layout calibrate() expects, from a folder:
 
-    unitK/intrinsic_*.png, unitK/laser_NN_on.png + laser_NN_off.png,
-    unitK/rig_<offset mm>.png (offset relative to calibration.rig.reference_stage_mm).
+    cameraK/intrinsic_*.png, cameraK/laser_NN_on.png + laser_NN_off.png (boards in the sheet
+    of camera K's unit), cameraK/rig_<offset mm>.png (offset relative to
+    calibration.rig.reference_stage_mm), one folder per camera of the config.
     """
     import cv2
     out = []
-    for k in range(len(cfg["units"])):
-        d = os.path.join(folder, f"unit{k}")
+    for k in range(len(cfg["cameras"])):
+        d = os.path.join(folder, f"camera{k}")
         if not os.path.isdir(d):
-            raise InputError(d, "missing folder (one unitK folder per unit)")
+            raise InputError(d, "missing folder (one cameraK folder per camera)")
 
         def rd(p):
             img = cv2.imread(p, cv2.IMREAD_GRAYSCALE)
@@ -45,7 +46,7 @@ def save_image_dir(folder, images):
 
     from LastWorkbench.core.atomic import atomic_path
     for k, im in enumerate(images):
-        d = os.path.join(folder, f"unit{k}")
+        d = os.path.join(folder, f"camera{k}")
         os.makedirs(d, exist_ok=True)
         items = [(f"intrinsic_{i:02d}.png", x) for i, x in enumerate(im["intrinsic"])]
         for i, (on, off) in enumerate(im["laser"]):
@@ -77,11 +78,12 @@ def cmd_calibrate(args):
             images = load_image_dir(args.images, cfg)
         c = cal.calibrate(cfg, images, progress=Progress("calibrate"))
     cal.save(c, args.out)
-    for u in c.report["units"]:
+    for u in c.report["cameras"]:
         skipped = u.get("rig_out_of_view_mm") or []
         note = f" (rig out of view at {', '.join(f'{o:+g}' for o in skipped)} mm)" if skipped else ""
-        print(f"unit {u['unit']}: reprojection {u['reprojection_px']:.3f} px ({u['views']} views), "
-              f"laser plane RMS {u['plane_rms_mm']:.4f} mm, rig {u['rig_px']:.3f} px{note}")
+        print(f"camera {u['camera']} (unit {u['unit']}): reprojection {u['reprojection_px']:.3f} px "
+              f"({u['views']} views), laser plane RMS {u['plane_rms_mm']:.4f} mm, "
+              f"rig {u['rig_px']:.3f} px{note}")
     ax = c.report.get("axis")
     if ax:
         print(f"stage axis: scale {ax['scale']:.5f}, residual {ax['rms_mm']:.4f} mm")
@@ -92,7 +94,7 @@ def cmd_calibrate(args):
 def register(sub):
     c = sub.add_parser("calibrate", help="calibrate the scanner from chessboard images")
     c.add_argument("--simulate", action="store_true", help="render the simulator's chessboard views")
-    c.add_argument("--images", metavar="DIR", help="folder of captured views (unitK/intrinsic_*.png, "
+    c.add_argument("--images", metavar="DIR", help="folder of captured views (cameraK/intrinsic_*.png, "
                                                   "laser_NN_on/off.png, rig_<offset>.png)")
     c.add_argument("--save-images", metavar="DIR", help="with --simulate: also write the views")
     c.add_argument("--noise", type=float, help="simulator image noise sigma (grey levels)")

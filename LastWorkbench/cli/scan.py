@@ -38,7 +38,10 @@ def cmd_scan(args):
         raise LastWBError("scan", result.error or "no points were scanned")
     result.write_ply(args.out)
     state = "complete" if result.complete else "INCOMPLETE"
-    print(f"{len(result.sections)} sections, {len(result.points)} points ({state}); wrote {args.out}")
+    scanned = [s for s in result.sections if len(s.points)]
+    n_open = sum(1 for s in scanned if not s.closed)
+    print(f"{len(result.sections)} sections, {len(result.points)} points ({state}), "
+          f"{len(scanned) - n_open} of {len(scanned)} scanned sections closed; wrote {args.out}")
     return 0 if result.complete else 3
 
 
@@ -46,11 +49,13 @@ def register(sub):
     s = sub.add_parser("scan", help="scan a foot (light-section scanner or its simulator) to PLY")
     s.add_argument("--simulate", metavar="MESH", help="simulate the scanner on this mesh (STL/PLY/OBJ)")
     s.add_argument("--port", metavar="DEVICE", help="serial device of the stage controller")
-    s.add_argument("--cameras", help="camera indices or URLs, comma separated (default: config)")
+    s.add_argument("--cameras", help="camera indices or URLs, comma separated, one per camera "
+                                    "(default: config; two per unit: ahead, behind)")
     s.add_argument("--calibration", help="calibration JSON (lastwb calibrate); the simulator "
                                          "calibrates itself when omitted")
     s.add_argument("--config", help="scanner config JSON (default resources/scanners/default.json)")
     s.add_argument("--noise", type=float, help="simulator image noise sigma in grey levels (default 2)")
     s.add_argument("--spacing", type=float, help="section spacing in mm (default: config, 2)")
-    s.add_argument("--out", required=True, help="PLY to write (points with section and unit)")
+    s.add_argument("--out", required=True, help="PLY to write (points with section, unit, camera "
+                                                "and their section's closed flag)")
     s.set_defaults(func=cmd_scan)

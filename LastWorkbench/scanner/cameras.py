@@ -1,7 +1,7 @@
 """Cameras: OpenCV VideoCapture by index or URL, and the simulator's rendered camera.
 
-A capture is a laser-on / laser-off frame pair; their difference cancels ambient light
-(stripe.laser_difference).  A camera that returns no frame raises CameraError at once
+A capture is a laser-on / laser-off frame pair per camera of a unit (its laser switched on
+once for all of them); their difference cancels ambient light (stripe.laser_difference).  A camera that returns no frame raises CameraError at once
 rather than handing an empty image to the stripe finder.
 """
 import cv2
@@ -81,20 +81,27 @@ def _laser_port_on(controller, unit):
     return False
 
 
-def capture_pair(stage, camera, unit, settle_s=0.0):
-    """(laser-on, laser-off) frames of one unit; the laser is off again when this returns
-    or raises."""
+def capture_unit(stage, cameras, unit, settle_s=0.0):
+    """(laser-on, laser-off) frames of each of one unit's cameras, taken together (the
+    cameras of a unit see the same sheet); the laser is off again when this returns or
+    raises."""
     import time
     try:
         stage.laser(unit, True)
         if settle_s:
             time.sleep(settle_s)
-        on = camera.grab()
+        ons = [cam.grab() for cam in cameras]
     finally:
         if not stage.failed:
             stage.laser(unit, False)
-    off = camera.grab()
-    if np.shape(on) != np.shape(off):
-        raise CameraError(camera.name, f"frame size changed between laser on {np.shape(on)} "
-                                       f"and off {np.shape(off)}")
-    return on, off
+    offs = [cam.grab() for cam in cameras]
+    for cam, on, off in zip(cameras, ons, offs):
+        if np.shape(on) != np.shape(off):
+            raise CameraError(cam.name, f"frame size changed between laser on {np.shape(on)} "
+                                        f"and off {np.shape(off)}")
+    return list(zip(ons, offs))
+
+
+def capture_pair(stage, camera, unit, settle_s=0.0):
+    """(laser-on, laser-off) frames of one camera of a unit."""
+    return capture_unit(stage, [camera], unit, settle_s)[0]

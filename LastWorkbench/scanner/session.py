@@ -1,5 +1,7 @@
-"""A scan session: home, step the stage along the foot, capture every unit, stripe,
-triangulate, and collect one cross-section per step.
+"""A scan session: home, step the stage along the foot, capture every unit (its laser on,
+its cameras' frames, its laser off), stripe, triangulate, and collect one cross-section per
+step; at the end, drop what the sheets' tails lit past the heel and toe tips and judge each
+section closed or open (Section.closed, kept per point in the PLY).
 
 run_scan() is the one entry point shared by the CLI and the FreeCAD Scan command.  A
 failure (no reply, garbled reply, alarm, lost port, a camera without a frame) or a cancel
@@ -19,8 +21,8 @@ from ..core.errors import InputError, LastWBError
 from ..core.scanning import calibration as calib_mod
 from ..core.scanning.config import load_config, stage_positions
 from ..core.scanning.stripe import StripeParams, extract, laser_difference
-from ..core.scanning.triangulation import Section, angular_gap_deg, clean_section, unit_points
-from .cameras import CameraError, OpenCVCamera, SimulatedCamera, capture_pair
+from ..core.scanning.triangulation import Section, clean_section, section_closure, unit_points
+from .cameras import CameraError, OpenCVCamera, SimulatedCamera, capture_unit
 from .driver import GrblStage, ScannerError
 
 
@@ -32,21 +34,29 @@ class Cancelled(LastWBError):
 class ScanResult:
     points: np.ndarray            # (N, 3) global frame, mm
     section_ids: np.ndarray       # (N,) stage step of each point
-    unit_ids: np.ndarray          # (N,) unit that saw it
+    unit_ids: np.ndarray          # (N,) unit (laser sheet) of each point
     complete: bool
     notes: list = field(default_factory=list)
     sections: list = field(default_factory=list)    # Section per step, in order
     spacing: float = 2.0
     error: str = None
+    camera_ids: np.ndarray = None  # (N,) camera that saw it
+    closed: np.ndarray = None      # (N,) whether its section is closed (Section.closed)
 
     def write_ply(self, path):
-        """Binary PLY with per-point 'section' and 'unit' so the section structure survives."""
+        """Binary PLY with per-point 'section', 'unit', 'camera' and 'closed' (its section's
+        flag: 0 where the section has a gap over the config's bounds) so the section
+        structure survives; the comments list each open section with its gaps."""
         from ..core.scanio import write_ply
         comments = [f"lastworkbench light-section scan, spacing {self.spacing} mm",
                     f"complete {str(self.complete).lower()}"] + [f"note {n}" for n in self.notes]
+        comments += [f"open section {s.index} at {s.stage_mm:.1f} mm: gap {s.gap_deg:.1f} deg, "
+                     f"{s.gap_mm:.1f} mm" for s in self.sections if len(s.points) and not s.closed]
         write_ply(path, self.points, comments=comments,
                   extra_vertex_props={"section": self.section_ids.astype(np.int32),
-                                      "unit": self.unit_ids.astype(np.uint8)})
+                                      "unit": self.unit_ids.astype(np.uint8),
+                                      "camera": self.camera_ids.astype(np.uint8),
+                                      "closed": self.closed.astype(np.uint8)})
 
     def to_scan(self, source="scanner"):
         from ..core.scan import Scan
@@ -79,27 +89,94 @@ class ScanSession:
         self.mad = float(pr.get("outlier_mad", 6.0))
         self.k = int(pr.get("outlier_neighbours", 8))
         self.radius = float(cfg["layout"].get("working_radius_mm", 95))
-        if len(calibration.units) != len(cameras):
-            raise InputError("calibration", f"{len(calibration.units)} calibrated units, "
+        self.gap_deg = float(pr.get("closed_gap_deg", 10.0))
+        self.gap_mm = float(pr.get("closed_gap_mm", 5.0))
+        if len(calibration.cameras) != len(cameras):
+            raise InputError("calibration", f"{len(calibration.cameras)} calibrated cameras, "
                                             f"{len(cameras)} cameras")
+        want = [c["unit"] for c in cfg["cameras"]]
+        have = [int(c.unit) for c in calibration.cameras]
+        if want != have:
+            raise InputError("calibration", f"cameras belong to units {have}; the scanner config "
+                                            f"has {want}")
 
-    def section(self, index, at_mm, frames):
-        """One cross-section from each unit's (on, off) frames at stage position at_mm."""
-        pts, units, notes = [], [], []
+    def section(self, index, at_mm, frames, at_cams=None):
+        """One cross-section from each camera's (on, off) frames at stage position at_mm, or
+        at at_cams[k] for camera k (finish() then judges the end sections and how closed
+        each one is)."""
+        pts, cams, flux, notes = [], [], [], []
         for k, (on, off) in enumerate(frames):
             st = extract(laser_difference(on, off, self.sp.channel), on, self.sp)
-            p, _ = unit_points(st.uv, self.cal.units[k], at_mm, self.cal.reference_mm, self.cal.axis)
+            at = at_mm if at_cams is None else at_cams[k]
+            p, ok = unit_points(st.uv, self.cal.cameras[k], at, self.cal.reference_mm, self.cal.axis)
             pts.append(p)
-            units.append(np.full(len(p), k, np.int16))
+            cams.append(np.full(len(p), k, np.int16))
+            flux.append(st.flux[ok])
         P = np.vstack(pts) if pts else np.zeros((0, 3))
-        U = np.concatenate(units) if units else np.zeros(0, np.int16)
+        K = np.concatenate(cams) if cams else np.zeros(0, np.int16)
+        FL = np.concatenate(flux) if flux else np.zeros(0)
+        U = np.array([self.cal.cameras[k].unit for k in K], np.int16)
         if len(P):
+            # each unit's points lie on its own sheet; the sheets are a fraction of a mm
+            # apart, which at the heel and toe caps (the surface nearly along the sheets)
+            # parts their curves by millimetres: each is cleaned against its own
             centre = np.median(P, axis=0)
-            keep = clean_section(P, U, self.cal.axis, centre, self.radius, self.k, self.cut, self.mad)
+            keep = np.ones(len(P), bool)
+            for j in np.unique(U):
+                m = U == j
+                keep[m] = clean_section(P[m], K[m], self.cal.axis, centre, self.radius, self.k,
+                                        self.cut, self.mad)
             if (~keep).sum():
                 notes.append(f"{int((~keep).sum())} outliers removed")
-            P, U = P[keep], U[keep]
-        return Section(index, float(at_mm), P, U, notes)
+            P, K, U, FL = P[keep], K[keep], U[keep], FL[keep]
+        sec = Section(index, float(at_mm), P, U, K, notes)
+        sec.flux = FL
+        return sec
+
+    def finish(self, sections):
+        """After the pass: drop the points each camera took where its sheet only grazed past
+        the heel or toe tip, then judge each section closed or not.  Returns notes.
+
+        A sheet whose centre passes beyond the tip (or within about its own thickness of
+        it) still lights the tip with its tail; the camera sees a stripe, but no surface
+        point lies on the sheet's centre plane, where triangulation puts every point, so
+        those points stand off the surface by up to the sheet's thickness.  Such a stripe
+        carries only part of the sheet's light.  So in each end section of the scan (the
+        first and the last with points), where the foot shrinks toward a tip (its points
+        spread less than the next section's, one spacing inward), a camera whose stripe flux
+        (median over its points) is under tip_flux_ratio of its own in that next section is
+        that case, and its points there are dropped.  The sheet misses the tip by less than
+        the spacing, so it is one section per end at most.
+        """
+        notes = []
+        ratio = float(self.cfg.get("processing", {}).get("tip_flux_ratio", 0.0))
+        h = float(self.cfg["stage"]["spacing_mm"])
+        idx = [i for i, s in enumerate(sections) if len(s.points)]
+        if ratio > 0 and len(idx) >= 2:
+            for i, step in ((idx[0], 1), (idx[-1], -1)):
+                tip = sections[i]
+                inner = sections[i + step] if 0 <= i + step < len(sections) else None
+                if inner is None or not len(inner.points) or \
+                        abs(abs(inner.stage_mm - tip.stage_mm) - h) > 0.25 * h or \
+                        _spread(tip.points, self.cal.axis) >= 0.8 * _spread(inner.points, self.cal.axis):
+                    continue
+                for k in np.unique(tip.cameras):
+                    if not np.any(inner.cameras == k):
+                        continue
+                    f_tip = np.median(tip.flux[tip.cameras == k])
+                    f_in = np.median(inner.flux[inner.cameras == k])
+                    if f_tip < ratio * f_in:
+                        m = tip.cameras != k
+                        notes.append(f"camera {k}: {int((~m).sum())} points at {tip.stage_mm:.1f} mm "
+                                     f"dropped (its sheet grazes past the tip: stripe flux "
+                                     f"{f_tip / f_in:.2f} of the next section's)")
+                        tip.points, tip.units, tip.cameras, tip.flux = \
+                            tip.points[m], tip.units[m], tip.cameras[m], tip.flux[m]
+        for sec in sections:
+            sec.gap_deg, sec.gap_mm = section_closure(sec.points, self.cal.axis)
+            sec.closed = bool(len(sec.points) >= 3 and sec.gap_deg <= self.gap_deg
+                              and sec.gap_mm <= self.gap_mm)
+        return notes
 
     def run(self):
         """The scan, with BLAS single-threaded: every solve here is tiny, and OpenBLAS's
@@ -122,8 +199,13 @@ class ScanSession:
                     if _cancelled(self.cancel):
                         raise Cancelled("scan", f"cancelled after {i} of {n} sections")
                     at = st.move_to(float(s))
-                    frames = [capture_pair(st, cam, k, float(self.cfg["laser"].get("settle_s", 0)))
-                              for k, cam in enumerate(self.cameras)]
+                    frames = [None] * len(self.cameras)
+                    settle = float(self.cfg["laser"].get("settle_s", 0))
+                    for u in self.cfg["units"]:
+                        got = capture_unit(st, [self.cameras[k] for k in u["cameras"]], u["index"],
+                                           settle)
+                        for k, f in zip(u["cameras"], got):
+                            frames[k] = f
                     sections.append(self.section(i, at, frames))
                     if self.progress:
                         self.progress(i + 1, n, f"section {i + 1} at {at:.1f} mm")
@@ -136,24 +218,41 @@ class ScanSession:
                     cam.close()
                 except Exception:          # noqa: BLE001 - closing must not mask the scan's error
                     pass
+        notes += self.finish(sections)
         notes.append(f"{len(sections)} sections in {time.monotonic() - t0:.1f} s")
         return _result(sections, complete, notes, error, float(self.cfg["stage"]["spacing_mm"]))
+
+
+def _spread(points, axis):
+    """RMS distance of points from their centroid, across the stage axis (a section's size)."""
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    rel = points - points.mean(axis=0)
+    rel = rel - np.outer(rel @ a, a)
+    return float(np.sqrt(np.mean(np.sum(rel ** 2, axis=1))))
 
 
 def _result(sections, complete, notes, error, spacing):
     pts = [s.points for s in sections]
     P = np.vstack(pts) if pts else np.zeros((0, 3))
-    S = np.concatenate([np.full(len(s.points), s.index, np.int32) for s in sections]) if sections \
-        else np.zeros(0, np.int32)
-    U = np.concatenate([s.units for s in sections]) if sections else np.zeros(0, np.int16)
-    return ScanResult(P, S, U, complete, notes, sections, spacing, error)
+
+    def per_point(get, dtype):
+        return np.concatenate([np.broadcast_to(np.asarray(get(s), dtype), len(s.points))
+                               for s in sections]) if sections else np.zeros(0, dtype)
+    S = per_point(lambda s: s.index, np.int32)
+    U = per_point(lambda s: s.units, np.int16)
+    K = per_point(lambda s: s.cameras, np.int16)
+    closed = per_point(lambda s: s.closed, bool)
+    n_open = sum(1 for s in sections if len(s.points) and not s.closed)
+    if n_open:
+        notes = notes + [f"{n_open} sections not closed (gap over the bounds): "
+                         + ", ".join(f"{s.stage_mm:.0f}" for s in sections
+                                     if len(s.points) and not s.closed) + " mm"]
+    return ScanResult(P, S, U, complete, notes, sections, spacing, error, K, closed)
 
 
-def section_gaps(result, axis=None):
-    """Largest angular gap (deg) of each section about its own centre (median point)."""
-    axis = np.array([1.0, 0, 0]) if axis is None else axis
-    return [angular_gap_deg(s.points, np.median(s.points, axis=0), axis) if len(s.points) else 360.0
-            for s in result.sections]
+def section_gaps(result):
+    """Largest angular gap (deg) of each section about its centroid (360 when empty)."""
+    return [s.gap_deg for s in result.sections]
 
 
 # ---------------------------------------------------------------------- calibration cache
@@ -163,6 +262,8 @@ _CAL_CACHE = {}
 
 def _cfg_key(cfg):
     keep = {k: cfg.get(k) for k in ("layout", "camera", "stripe", "calibration", "simulator")}
+    # the scan frames' noise does not touch the calibration images
+    keep["simulator"] = {k: v for k, v in (keep["simulator"] or {}).items() if k != "noise_seed"}
     return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()
 
 
@@ -184,7 +285,8 @@ def run_scan(config=None, source="simulate", mesh_path=None, cameras=None, calib
     config: a scanner config path, a dict, or None for resources/scanners/default.json.
     source: "simulate", or the stage's serial device (e.g. /dev/ttyUSB0) for the real scanner.
     mesh_path: the mesh the simulator renders (simulate only; nothing else reads it).
-    cameras: camera sources (indices or URLs) for a real scan; default config camera.source.
+    cameras: camera sources (indices or URLs) for a real scan, one per camera of the config
+        (two per unit by default: ahead of and behind its sheet); default camera.source.
     calibration: a calibration file or Calibration; a real scan needs one; the simulator
         calibrates itself from rendered chessboard images when none is given.
     progress: callable(done, total, message); cancel: threading.Event or callable -> bool,
@@ -195,7 +297,7 @@ def run_scan(config=None, source="simulate", mesh_path=None, cameras=None, calib
     Hardware faults and cancel do not raise: the result has complete=False and the reason
     in notes/error, with the sections scanned so far.  Bad inputs raise LastWBError.
     """
-    cfg = load_config(config) if not (isinstance(config, dict) and "units" in config) else config
+    cfg = load_config(config) if not (isinstance(config, dict) and "cameras" in config) else config
     if isinstance(calibration, (str, os.PathLike)):
         thr = {k: cfg["calibration"][k] for k in ("max_reprojection_px", "max_plane_rms_mm",
                                                    "max_axis_rms_mm", "max_axis_scale_error")}
@@ -204,10 +306,10 @@ def run_scan(config=None, source="simulate", mesh_path=None, cameras=None, calib
         return _simulate(cfg, mesh_path, calibration, progress, cancel, noise, faults or {}, positions)
     if calibration is None:
         raise InputError("scan", "a real scan needs a calibration file (lastwb calibrate)")
-    srcs = list(cameras) if cameras is not None else [u["source"] for u in cfg["units"]]
-    if len(srcs) != len(cfg["units"]):
+    srcs = list(cameras) if cameras is not None else [c["source"] for c in cfg["cameras"]]
+    if len(srcs) != len(cfg["cameras"]):
         raise InputError("--cameras", f"{len(srcs)} cameras given, the config has "
-                                      f"{len(cfg['units'])} units")
+                                      f"{len(cfg['cameras'])}")
     cams = []
     try:
         for s in srcs:
@@ -240,7 +342,7 @@ def _simulate(cfg, mesh_path, calibration, progress, cancel, noise, faults, posi
                      travel_mm=cfg["stage"]["travel_mm"]) as vg:
         cams = [SimulatedCamera(scene, vg, k, cfg["units"],
                                 fail_after=faults.get("camera_no_frame_after") if k == 0 else None)
-                for k in range(len(cfg["units"]))]
+                for k in range(len(cfg["cameras"]))]
         stage = GrblStage(vg.path, cfg["serial"], cfg["stage"], cfg["units"])
         result = ScanSession(cfg, stage, cams, calibration, positions, progress, cancel).run()
         result.controller = vg

@@ -96,3 +96,51 @@ def point_mesh_distance(points, vertices, faces, k=12, rho=0.5):
         todo = todo[da[:, -1] <= b + rmax]
         k *= 4
     return best
+
+
+def slice_points(vertices, faces, x, step=0.1):
+    """Points every ~step mm along the exact section of the mesh by the plane X = x (each
+    face crossing the plane gives a segment between its two crossed edges)."""
+    V, F = np.asarray(vertices, float), np.asarray(faces)
+    s = V[:, 0] - x
+    sf = s[F]
+    cross = (sf.min(axis=1) < 0) & (sf.max(axis=1) > 0)
+    P, q = V[F[cross]], sf[cross]
+    ends = []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        m = (q[:, i] < 0) != (q[:, j] < 0)
+        t = q[:, i] / np.where(m, q[:, i] - q[:, j], 1.0)
+        ends.append(np.where(m[:, None], P[:, i] + t[:, None] * (P[:, j] - P[:, i]), np.nan))
+    ends = np.stack(ends, axis=1)                       # (M, 3 edges, 3)
+    ok = np.isfinite(ends[:, :, 0])
+    two = ok.sum(axis=1) == 2
+    seg = ends[two][ok[two]].reshape(-1, 2, 3)
+    if len(seg) == 0:
+        return np.zeros((0, 3))
+    a, b = seg[:, 0], seg[:, 1]
+    n = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / step).astype(int), 1)
+    rep = np.repeat(np.arange(len(a)), n)
+    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + 0.5) / n[rep]
+    return a[rep] + t[:, None] * (b - a)[rep]
+
+
+def missing_arc_deg(scan_points, true_points, centre, bin_deg=1.0):
+    """Longest run of angle (degrees, about centre, across X) where the true section has
+    surface and the scan has no point: the scan's own gaps, openings of the mesh excluded
+    (a run is broken by bins where the scan has points, not by bins where neither has)."""
+    nb = int(round(360 / bin_deg))
+
+    def bins(p):
+        a = np.degrees(np.arctan2(p[:, 2] - centre[2], p[:, 1] - centre[1])) % 360
+        m = np.zeros(nb, bool)
+        m[(a / bin_deg).astype(int) % nb] = True
+        return m
+    truth, scan = bins(true_points), bins(scan_points)
+    best = run = 0
+    for t, s in zip(np.r_[truth, truth], np.r_[scan, scan]):
+        if s:
+            run = 0
+        elif t:
+            run += 1
+            best = max(best, run)
+    return min(best, nb) * bin_deg

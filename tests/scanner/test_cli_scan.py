@@ -14,12 +14,12 @@ def test_calibrate_then_scan_simulated(tmp_path, capsys):
     cal = tmp_path / "cal.json"
     assert main(["calibrate", "--simulate", "--out", str(cal)]) == 0
     out = capsys.readouterr().out
-    assert "unit 3: reprojection" in out and "stage axis: scale" in out
+    assert "camera 7 (unit 3): reprojection" in out and "stage axis: scale" in out
     ply = tmp_path / "scan.ply"
     assert main(["scan", "--simulate", FOOT, "--calibration", str(cal), "--spacing", "20",
                  "--out", str(ply)]) == 0
     out = capsys.readouterr().out
-    assert "14 sections" in out and "(complete)" in out
+    assert "14 sections" in out and "(complete)" in out and "scanned sections closed" in out
     props = read_ply_vertex_props(ply)            # 20 mm apart, the sections are no foot
     sec = props["section"]                       # for read_scan's plausibility checks
     assert len(props["x"]) > 5000                # section 0 lies behind the heel: empty

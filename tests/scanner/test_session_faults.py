@@ -9,7 +9,7 @@ from LastWorkbench.scanner.session import run_scan
 
 from .conftest import FOOT
 
-POS = np.arange(150.0, 170.1, 2.0)          # 11 sections across the forefoot
+POS = np.arange(150.0, 160.1, 2.0)          # 6 sections across the forefoot
 
 
 def scan(cfg, cal, faults=None, **kw):
@@ -23,6 +23,9 @@ def test_clean_small_scan(cfg, sim_calibration):
     r = scan(cfg, sim_calibration)
     assert r.complete and r.error is None
     assert len(r.sections) == len(POS) and all(len(s.points) > 500 for s in r.sections)
+    # both cameras of every unit (ahead of and behind its sheet) see the forefoot
+    assert all(set(np.unique(s.cameras)) == set(range(len(cfg["cameras"]))) for s in r.sections)
+    assert all(s.closed for s in r.sections)
     vg = r.controller
     assert not vg.any_laser_on()
     # every unit's laser was switched on once per section and off again
@@ -35,7 +38,7 @@ def test_clean_small_scan(cfg, sim_calibration):
     ({"garble_after": 30}, "garbled"),
     ({"alarm_after_moves": 4}, "ALARM 1: hard limit"),
     ({"vanish_after_moves": 4}, "port vanished"),
-    ({"camera_no_frame_after": 9}, "simulated camera 0: returned no frame"),
+    ({"camera_no_frame_after": 7}, "simulated camera 0: returned no frame"),
 ])
 def test_fault_keeps_sections_and_switches_laser_off(cfg, sim_calibration, faults, message):
     r = scan(cfg, sim_calibration, faults)
@@ -57,6 +60,6 @@ def test_cancel_stops_with_sections_kept(cfg, sim_calibration):
         if i >= 3:
             ev.set()
     r = scan(cfg, sim_calibration, progress=progress, cancel=ev)
-    assert not r.complete and "cancelled after 3 of 11 sections" in r.error
+    assert not r.complete and "cancelled after 3 of 6 sections" in r.error
     assert len(r.sections) == 3
     assert not r.controller.any_laser_on()

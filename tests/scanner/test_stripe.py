@@ -114,3 +114,87 @@ def test_colour_frames_use_the_red_channel():
     off3 = np.dstack([off, off, off])
     s = extract(laser_difference(on3, off3, "red"), on3[:, :, 2], StripeParams())
     assert len(s.uv) > 500 and abs(np.median(s.uv[:, 1]) - 240.3) < 0.05
+
+
+# --- the wide, dim stripes of a sheet grazing the heel and toe caps (scanner config values)
+
+CAP = dict(threshold=10, max_sigma_px=10, max_window_px=24, detect_blur_px=2, centroid_blur_px=1,
+           track_px=3, step_sigmas=1.0, end_trim_px=3, max_skew=0.6)
+
+
+@pytest.mark.parametrize("method", ["centroid", "steger"])
+@pytest.mark.parametrize("sigma,peak", [(4.0, 20.0), (7.0, 14.0)])
+def test_wide_dim_stripe_found_and_centred(method, sigma, peak):
+    """A stripe 4-7 px wide (sigma) peaking at 14-20 grey levels over noise of 2: the window
+    grows to hold it (the sharp-stripe settings, a 5 px window and a 4 px width limit, keep
+    none of it), Steger works at a scale matched to it.  The centre is unbiased; its scatter
+    is the sensor noise's over so faint a profile (about a tenth of its width for the
+    centroid, a fifth of a pixel for Steger, which keeps the columns it agrees with)."""
+    a, slope = 251.3, 0.2
+    on, off = stripe_frames(lambda u: (a + slope * (u - 320), slope), sigma, peak=peak,
+                            seed=int(sigma))
+    s = extract(laser_difference(on, off), on, StripeParams(method=method, **CAP))
+    assert len(s.uv) > (0.9 if method == "centroid" else 0.4) * W
+    u, v = s.uv.T
+    err = (v - (a + slope * (u - 320))) / np.sqrt(1 + slope ** 2)
+    bound = 0.1 * sigma + 0.05 if method == "centroid" else 0.2
+    assert abs(err.mean()) < 0.05
+    assert np.sqrt(np.mean(err ** 2)) < bound
+    assert np.abs(err).max() < 4 * bound
+    old = extract(laser_difference(on, off), on, StripeParams(method=method))
+    assert len(old.uv) < 0.1 * len(s.uv)
+
+
+def test_steep_stripe_is_one_run():
+    """A stripe crossing the columns at 3 px per column: its column profiles are 3 times as
+    wide, and neighbouring centres 3 px apart still belong to one run (step_sigmas)."""
+    slope = 3.0
+    on, off = stripe_frames(lambda u: (240 + slope * (u - 320), slope + 0 * u), 1.2)
+    s = extract(laser_difference(on, off), on, StripeParams(**CAP))
+    assert len(s.uv) > 60                            # the rows 60-420 it crosses
+    u, v = s.uv.T
+    err = (v - (240 + slope * (u - 320))) / np.sqrt(1 + slope ** 2)
+    assert np.sqrt(np.mean(err ** 2)) < 0.1
+    chopped = extract(laser_difference(on, off), on, StripeParams(**{**CAP, "step_sigmas": 0.0}))
+    assert len(chopped.uv) == 0                      # a 1.5 px step limit breaks every column
+
+
+def test_broad_stray_light_is_no_competing_stripe():
+    """Stray light (a blob 25 px wide) next to a dim stripe is no second peak: the columns
+    are kept, and where it lies on the stripe the centre is not pulled."""
+    yy, xx = np.mgrid[:H, :W]
+    blob = 45 * np.exp(-((xx - 320) ** 2 + (yy - 300) ** 2) / (2 * 25.0 ** 2))
+    on, off = stripe_frames(lambda u: (240.0 + 0 * u, 0.0), sigma=2.0, peak=50, extra=blob)
+    s = extract(laser_difference(on, off), on, StripeParams(**CAP))
+    near = np.abs(s.columns - 320) < 60
+    assert near.sum() > 100 and s.rejected["ambiguous"] < 10
+    assert np.abs(s.uv[near, 1] - 240).max() < 0.3
+
+
+def test_reflection_along_a_tracked_stripe():
+    """A strong reflection (80 % of the stripe) over 100 columns in the middle of a stripe:
+    those columns continue the stripe of their neighbours and keep its centre; a reflection
+    with no stripe of accepted columns beside it stays rejected."""
+    v = np.arange(H)[:, None]
+    refl = np.zeros((H, W))
+    refl[:, 300:400] = 120 * np.exp(-0.5 * ((v - 300) / 1.5) ** 2)
+    on, off = stripe_frames(lambda u: (240.0 + 0 * u, 0.0), extra=refl)
+    s = extract(laser_difference(on, off), on, StripeParams(**CAP))
+    mid = (s.columns >= 300) & (s.columns < 400)
+    assert mid.sum() > 90 and np.abs(s.uv[mid, 1] - 240).max() < 0.2
+    refl_all = np.zeros((H, W))
+    refl_all[:, :] = 120 * np.exp(-0.5 * ((v - 300) / 1.5) ** 2)
+    on, off = stripe_frames(lambda u: (240.0 + 0 * u, 0.0), extra=refl_all)
+    s = extract(laser_difference(on, off), on, StripeParams(**CAP))
+    assert len(s.uv) == 0 and s.rejected["ambiguous"] > 500
+
+
+def test_profile_cut_along_the_stripe_is_rejected():
+    """Where an edge (a hole's rim) runs along the stripe and hides one side of it, the
+    lopsided profiles' centres would be biased by half a width: they are rejected."""
+    on, off = stripe_frames(lambda u: (240.3 + 0 * u, 0.0), sigma=1.5)
+    on[241:, 250:350] = off[241:, 250:350]           # the lower half of the stripe is gone
+    s = extract(laser_difference(on, off), on, StripeParams(**CAP))
+    cut = (s.columns >= 250) & (s.columns < 350)
+    assert s.rejected["asymmetric"] > 80 and cut.sum() < 5
+    assert np.abs(s.uv[~cut, 1] - 240.3).max() < 0.3

@@ -5,7 +5,8 @@ import numpy as np
 
 from LastWorkbench.core.scanning.triangulation import (CameraModel, UnitGeometry, angular_gap_deg,
                                                        clean_section, plane_from_points,
-                                                       triangulate_pixels, unit_points)
+                                                       section_closure, triangulate_pixels,
+                                                       unit_points)
 
 CAM = CameraModel([[1500, 0, 318.2], [0, 1497, 241.7], [0, 0, 1]],
                   [-0.12, 0.10, 0.0005, -0.0003, 0.0], (640, 480))
@@ -85,3 +86,22 @@ def test_clean_section_drops_strays():
     keep = clean_section(P, np.zeros(len(P)), [1, 0, 0], np.zeros(3), max_radius=95)
     assert keep[:720].mean() > 0.99
     assert not keep[720:].any()
+
+
+def test_section_closure_angle_and_arc():
+    """The largest angular gap about the centroid and its arc: a ring of radius 30 about an
+    axis oblique to x, with two opposite 21 degree gaps (so its centroid stays at its centre),
+    has a 21 degree gap 30 * 21 deg = 11 mm long."""
+    th = np.radians(np.r_[0:100:1, 120:280:1, 300:360:1])
+    axis = np.array([1.0, 0.2, -0.1])
+    axis /= np.linalg.norm(axis)
+    e1 = np.cross(axis, [0, 0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    ring = 30 * (np.outer(np.cos(th), e1) + np.outer(np.sin(th), e2)) + [5.0, -3.0, 40.0]
+    ring += np.outer(np.random.default_rng(3).uniform(-0.5, 0.5, len(th)), axis)   # two sheets
+    deg, mm = section_closure(ring, axis)
+    assert abs(deg - 21.0) < 0.3 and abs(mm - 30 * np.radians(21.0)) < 0.3
+    assert section_closure(ring[:2], axis) == (360.0, float("inf"))
+    small = ring / 10                               # the same gap at a tip: a tenth as long
+    assert abs(section_closure(small, axis)[1] - mm / 10) < 0.05

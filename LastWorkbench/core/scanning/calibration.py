@@ -1,13 +1,15 @@
 """Scanner calibration from chessboard images: intrinsics, laser planes, global frame, stage axis.
 
 The Horus recipe (findChessboardCorners + cornerSubPix + calibrateCamera; laser plane
-from stripe points on boards posed by solvePnP), extended to several units:
+from stripe points on boards posed by solvePnP), extended to several units of a laser and
+one or two cameras:
 
 - intrinsics: each camera's K and distortion from boards held in front of it;
-- laser plane: each unit's sheet in its camera frame, from stripe points on posed boards
-  (only on white squares: a black/white edge under the stripe biases its centre);
-- global frame: a rig of boards at machined, known poses, one facing each unit, seen
-  with the stage at a reference position; the rig's frame is the scanner's global frame;
+- laser plane: the unit's sheet in each of its cameras' frames, from stripe points on
+  posed boards (only on white squares: a black/white edge under the stripe biases its centre);
+- global frame: a rig of boards at machined, known poses, one per unit facing its
+  cameras, seen with the stage at a reference position; the rig's frame is the scanner's
+  global frame;
 - stage axis: the same rig seen at several stage positions; each camera centre moves
   along the axis by the commanded distance, a line fit gives the axis (and its scale).
 
@@ -161,19 +163,21 @@ def calibrate_laser_plane(camera, pairs, inner, square, stripe=None, where="lase
     return LaserPlane(n, float(d), float(rms), int(keep.sum()), views)
 
 
-def rig_object_points(cfg, k):
+def rig_object_points(cfg, j):
+    """Corners of unit j's rig board in the global frame."""
     rig = cfg["calibration"]["rig"]
-    R, o = rig_board_pose(cfg, k)
+    R, o = rig_board_pose(cfg, j)
     return board_object_points(rig["inner_corners"], rig["square_mm"]) @ R.T + o
 
 
 def camera_in_global(camera, img, cfg, k, where="rig", corners=None):
     """Camera k's pose in the global (rig) frame: (R camera->global, centre, RMS px)."""
     rig = cfg["calibration"]["rig"]
-    pose = board_pose(camera, img, rig["inner_corners"], rig["square_mm"], rig_object_points(cfg, k),
+    j = cfg["cameras"][k]["unit"]
+    pose = board_pose(camera, img, rig["inner_corners"], rig["square_mm"], rig_object_points(cfg, j),
                       corners)
     if pose is None:
-        raise CalibrationError(where, f"unit {k}: rig board not found in the image")
+        raise CalibrationError(where, f"camera {k}: rig board not found in the image")
     R, t, err, _ = pose
     return R.T, -R.T @ t, err
 
@@ -181,10 +185,10 @@ def camera_in_global(camera, img, cfg, k, where="rig", corners=None):
 def refine_rig(cams, views, objs, axis0):
     """Joint fit of every camera's pose and the stage axis to all rig views (a small bundle
     adjustment): the rig seen from a carriage moved by delta along the axis is the rig
-    shifted by -delta * axis, so all views of a unit act as one 3D target.
+    shifted by -delta * axis, so all views of a camera act as one 3D target.
 
-    cams: CameraModel per unit; views: per unit {delta: corners (N, 2)}; objs: per unit
-    rig corner points (N, 3) in the global frame.  Returns (R cam->global, centres, axis,
+    cams: CameraModel per camera; views: per camera {delta: corners (N, 2)}; objs: per
+    camera the corner points (N, 3) of the rig board it sees, in the global frame.  Returns (R cam->global, centres, axis,
     RMS px, axis residual RMS mm).
     """
     from scipy.optimize import least_squares
@@ -220,7 +224,7 @@ def refine_rig(cams, views, objs, axis0):
 
 @dataclass
 class Calibration:
-    units: list                       # UnitGeometry per unit
+    cameras: list                     # UnitGeometry per camera (its unit's laser plane)
     axis: np.ndarray                  # stage motion per commanded mm, global frame
     reference_mm: float               # stage position at which R, t hold
     report: dict = field(default_factory=dict)
@@ -232,10 +236,10 @@ class Calibration:
             "frame": "global = calibration rig frame; p = R p_cam + t + (stage - reference_mm) * axis",
             "reference_mm": self.reference_mm,
             "axis": np.asarray(self.axis).tolist(),
-            "units": [{"camera": u.camera.to_dict(), "R": np.asarray(u.R).tolist(),
-                       "t": np.asarray(u.t).tolist(),
-                       "plane": {"n": np.asarray(u.plane_n).tolist(), "d": float(u.plane_d)}}
-                      for u in self.units],
+            "cameras": [{"unit": int(u.unit), "camera": u.camera.to_dict(),
+                         "R": np.asarray(u.R).tolist(), "t": np.asarray(u.t).tolist(),
+                         "plane": {"n": np.asarray(u.plane_n).tolist(), "d": float(u.plane_d)}}
+                        for u in self.cameras],
             "report": self.report,
         }
 
@@ -244,10 +248,10 @@ class Calibration:
         if doc.get("format") != FORMAT:
             raise CalibrationError(where, f"not a scanner calibration (format {doc.get('format')!r})")
         try:
-            units = [UnitGeometry(CameraModel.from_dict(u["camera"]), np.asarray(u["R"], float),
-                                  np.asarray(u["t"], float), np.asarray(u["plane"]["n"], float),
-                                  float(u["plane"]["d"])) for u in doc["units"]]
-            return cls(units, np.asarray(doc["axis"], float), float(doc["reference_mm"]),
+            cams = [UnitGeometry(CameraModel.from_dict(u["camera"]), np.asarray(u["R"], float),
+                                 np.asarray(u["t"], float), np.asarray(u["plane"]["n"], float),
+                                 float(u["plane"]["d"]), int(u["unit"])) for u in doc["cameras"]]
+            return cls(cams, np.asarray(doc["axis"], float), float(doc["reference_mm"]),
                        doc.get("report", {}))
         except (KeyError, TypeError, ValueError) as exc:
             raise CalibrationError(where, f"calibration file is incomplete ({exc})") from None
@@ -257,16 +261,16 @@ def check(report, thresholds, where="calibration"):
     """Refuse a calibration whose errors exceed the thresholds: the reason, one line."""
     t = thresholds
     bad = []
-    for u in report.get("units", []):
-        i = u["unit"]
+    for u in report.get("cameras", []):
+        i = u["camera"]
         if u["reprojection_px"] > t["max_reprojection_px"]:
-            bad.append(f"unit {i} reprojection error {u['reprojection_px']:.3f} px > "
+            bad.append(f"camera {i} reprojection error {u['reprojection_px']:.3f} px > "
                        f"{t['max_reprojection_px']} px")
         if u["plane_rms_mm"] > t["max_plane_rms_mm"]:
-            bad.append(f"unit {i} laser plane residual {u['plane_rms_mm']:.3f} mm > "
+            bad.append(f"camera {i} laser plane residual {u['plane_rms_mm']:.3f} mm > "
                        f"{t['max_plane_rms_mm']} mm")
         if u.get("rig_px", 0) > t["max_reprojection_px"]:
-            bad.append(f"unit {i} rig reprojection {u['rig_px']:.3f} px > {t['max_reprojection_px']} px")
+            bad.append(f"camera {i} rig reprojection {u['rig_px']:.3f} px > {t['max_reprojection_px']} px")
     ax = report.get("axis")
     if ax:
         if ax["rms_mm"] > t["max_axis_rms_mm"]:
@@ -299,7 +303,7 @@ def load(path, thresholds=None):
 
 
 def calibrate(cfg, images, progress=None, where="calibration"):
-    """Whole calibration from image sets, one dict per unit:
+    """Whole calibration from image sets, one dict per camera (cfg['cameras']):
 
     {"intrinsic": [img...], "laser": [(on, off)...], "rig": {stage_offset_mm: img}}
     (rig offsets relative to calibration.rig.reference_stage_mm, 0 included).
@@ -315,8 +319,12 @@ def _calibrate(cfg, images, progress, where):
     sp = StripeParams.from_config({**cfg["stripe"], "threshold": 10, "method": "centroid"})
     units, rep_units, axes, cams, views, objs = [], [], [], [], [], []
     n = len(images)
+    if len(images) != len(cfg["cameras"]):
+        raise CalibrationError(where, f"image sets of {len(images)} cameras; the config has "
+                                      f"{len(cfg['cameras'])}")
     for k, im in enumerate(images):
-        w = f"{where}: unit {k}"
+        j = cfg["cameras"][k]["unit"]
+        w = f"{where}: camera {k} (unit {j})"
         intr = calibrate_intrinsics(im["intrinsic"], inner, sq, size, w, cc.get("min_views", 8))
         cam = intr.camera
         plane = calibrate_laser_plane(cam, im["laser"], inner, sq, sp, w)
@@ -324,7 +332,7 @@ def _calibrate(cfg, images, progress, where):
         if 0.0 not in offs:
             raise CalibrationError(w, "no rig image at the reference stage position")
         rig = cc["rig"]
-        obj = rig_object_points(cfg, k)
+        obj = rig_object_points(cfg, j)
         ref = detect_corners(im["rig"][0.0], rig["inner_corners"])
         if ref is None:
             raise CalibrationError(w, "rig board not found at the reference stage position")
@@ -350,24 +358,25 @@ def _calibrate(cfg, images, progress, where):
         views.append(seen)
         objs.append(obj)
         units.append([cam, plane])
-        rep_units.append({"unit": k, "reprojection_px": intr.rms_px, "views": intr.views,
+        rep_units.append({"camera": k, "unit": j, "reprojection_px": intr.rms_px, "views": intr.views,
                           "plane_rms_mm": plane.rms_mm, "plane_points": plane.points,
                           "plane_views": plane.views, "rig_views": len(seen),
                           "rig_out_of_view_mm": out_of_view})
         if progress:
-            progress(k + 1, n, f"unit {k} calibrated")
+            progress(k + 1, n, f"camera {k} calibrated")
     a0 = np.mean(axes, axis=0) if axes else np.array([1.0, 0, 0])
     Rs, Cs, a, rig_rms = refine_rig(cams, views, objs, a0)
-    geo = [UnitGeometry(cam, R, C, pl.n, pl.d) for (cam, pl), R, C in zip(units, Rs, Cs)]
+    geo = [UnitGeometry(cam, R, C, pl.n, pl.d, cfg["cameras"][k]["unit"])
+           for k, ((cam, pl), R, C) in enumerate(zip(units, Rs, Cs))]
     for r in rep_units:
         r["rig_px"] = rig_rms
     ax_rep = None
     if axes:
         spread = max(np.degrees(np.arccos(np.clip(x @ a / np.linalg.norm(x) / np.linalg.norm(a),
                                                   -1, 1))) for x in axes)
-        ax_rep = {"scale": float(np.linalg.norm(a)), "per_unit_spread_deg": float(spread),
+        ax_rep = {"scale": float(np.linalg.norm(a)), "per_camera_spread_deg": float(spread),
                   "rms_mm": _axis_rms(geo, views, objs, a)}
-    report = {"units": rep_units, "axis": ax_rep}
+    report = {"cameras": rep_units, "axis": ax_rep}
     thr = {k: cc[k] for k in ("max_reprojection_px", "max_plane_rms_mm", "max_axis_rms_mm",
                               "max_axis_scale_error")}
     report["thresholds"] = thr

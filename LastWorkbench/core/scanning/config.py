@@ -2,8 +2,8 @@
 
 The file describes the hardware as designed: unit layout, camera settings, stage, serial
 link, laser commands, stripe and calibration thresholds, and the simulator's deviations
-from the design.  load_config() fills the per-unit list from the layout so the number of
-units is one number in the file.  Every field is documented in resources/scanners/README.md.
+from the design.  load_config() fills the per-unit and per-camera lists from the layout so
+the number of units is one number in the file.  Every field is documented in resources/scanners/README.md.
 """
 import copy
 import json
@@ -40,7 +40,8 @@ def load_config(path=None, overrides=None):
 
 
 def expand(cfg, where="scanner config"):
-    """Check the config and build cfg['units'] (one dict per laser+camera unit) from the layout."""
+    """Check the config and build cfg['units'] (one dict per laser+camera unit) and
+    cfg['cameras'] (one per camera, cameras_per_unit of them per unit) from the layout."""
     cfg = copy.deepcopy(cfg)
     for key in ("layout", "camera", "stage", "serial", "laser", "stripe", "calibration"):
         if key not in cfg:
@@ -54,20 +55,39 @@ def expand(cfg, where="scanner config"):
         raise InputError(where, f"stage.spacing_mm {st['spacing_mm']} is outside 0.1-20 mm")
     if float(st["end_mm"]) <= float(st["start_mm"]):
         raise InputError(where, "stage.end_mm must be greater than stage.start_mm")
-    sources = cfg["camera"].get("source", list(range(n)))
-    units = []
+    per = int(lay.get("cameras_per_unit", 1))
+    if per not in (1, 2):
+        raise InputError(where, f"layout.cameras_per_unit {per} is not 1 or 2")
+    sources = cfg["camera"].get("source", list(range(n * per)))
+    units, cameras = [], []
     for i in range(n):
         ang = float(lay["first_angle_deg"]) + 360.0 * i / n
-        sign = -1.0 if (lay.get("alternate_offset", False) and i % 2) else 1.0
+        if per == 2:                        # one camera ahead of the sheet, one behind it
+            signs = (1.0, -1.0)
+        else:
+            signs = (-1.0 if (lay.get("alternate_offset", False) and i % 2) else 1.0,)
+        ids = []
+        for sign in signs:
+            k = len(cameras)
+            cameras.append({
+                "index": k,
+                "unit": i,
+                "angle_deg": ang,
+                "camera_offset_mm": sign * float(lay["camera_offset_mm"]),
+                "source": sources[k] if k < len(sources) else k,
+            })
+            ids.append(k)
         units.append({
             "index": i,
             "angle_deg": ang,
-            "camera_offset_mm": sign * float(lay["camera_offset_mm"]),
-            "source": sources[i] if i < len(sources) else i,
+            "cameras": ids,
+            # where the unit's rig board faces: the middle of its cameras
+            "rig_offset_mm": float(np.mean([cameras[k]["camera_offset_mm"] for k in ids])),
             "laser_on": cfg["laser"]["on"].format(unit=i),
             "laser_off": cfg["laser"]["off"].format(unit=i),
         })
-    cfg["units"] = units
+    cfg["units"] = units            # laser + camera units: the lasers, switched one at a time
+    cfg["cameras"] = cameras        # every camera, with the unit whose sheet it triangulates
     return cfg
 
 
@@ -79,28 +99,36 @@ def stage_positions(cfg):
     return a + h * np.arange(n)
 
 
-def nominal_unit_pose(cfg, unit, stage_mm=0.0):
-    """Designed camera pose of a unit in the stage frame: (R cam->frame, centre, laser origin).
+def _ring(cfg, angle_deg, stage_mm):
+    lay = cfg["layout"]
+    axis_pt = np.asarray(lay["axis_point_mm"], float) + [stage_mm, 0, 0]
+    th = np.radians(angle_deg)
+    return axis_pt, np.array([0.0, np.cos(th), np.sin(th)]), np.array([0.0, -np.sin(th), np.cos(th)])
+
+
+def nominal_camera_pose(cfg, camera, stage_mm=0.0):
+    """Designed pose of a camera in the stage frame: (R cam->frame, centre).
 
     The frame is the carriage's at stage_mm: x along the stage, the unit ring about the
-    axis point.  The camera's image columns run tangentially, so each column crosses the
+    axis point.  The camera's image columns run tangentially, so each column crosses its
     unit's stripe once; rows run across it (stripe.py scans columns).
     """
     lay = cfg["layout"]
-    axis_pt = np.asarray(lay["axis_point_mm"], float) + [stage_mm, 0, 0]
-    th = np.radians(unit["angle_deg"])
-    radial = np.array([0.0, np.cos(th), np.sin(th)])
-    tangent = np.array([0.0, -np.sin(th), np.cos(th)])
-    centre = axis_pt + float(lay["camera_radius_mm"]) * radial + [unit["camera_offset_mm"], 0, 0]
+    axis_pt, radial, tangent = _ring(cfg, camera["angle_deg"], stage_mm)
+    centre = axis_pt + float(lay["camera_radius_mm"]) * radial + [camera["camera_offset_mm"], 0, 0]
     look = axis_pt + float(lay["look_radius_mm"]) * radial
     z = look - centre
     z /= np.linalg.norm(z)
     x = tangent - (tangent @ z) * z
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
-    R = np.c_[x, y, z]                      # columns: camera axes in the frame
-    laser_origin = axis_pt + float(lay["laser_radius_mm"]) * radial
-    return R, centre, laser_origin
+    return np.c_[x, y, z], centre           # columns: camera axes in the frame
+
+
+def nominal_laser_origin(cfg, unit, stage_mm=0.0):
+    """Designed laser fan origin of a unit in the stage frame (its sheet contains the axis)."""
+    axis_pt, radial, _ = _ring(cfg, unit["angle_deg"], stage_mm)
+    return axis_pt + float(cfg["layout"]["laser_radius_mm"]) * radial
 
 
 def nominal_intrinsics(cfg):

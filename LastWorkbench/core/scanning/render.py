@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..blas import small_problems
-from .config import nominal_intrinsics, nominal_unit_pose
+from .config import nominal_camera_pose, nominal_intrinsics, nominal_laser_origin
 from .triangulation import CameraModel
 
 
@@ -29,12 +29,17 @@ def _rotation(rng, deg):
 
 
 @dataclass
-class SimUnit:
+class SimCamera:
     camera: CameraModel
     R0: np.ndarray            # camera -> world rotation (columns: camera axes)
     C0: np.ndarray            # camera centre in the world with the stage at 0
-    laser_n: np.ndarray       # laser sheet's unit normal (world)
-    laser_p0: np.ndarray      # laser fan origin in the world with the stage at 0
+    unit: int                 # the unit (laser) it belongs to
+
+
+@dataclass
+class SimLaser:
+    n: np.ndarray             # the sheet's unit normal (world)
+    p0: np.ndarray            # fan origin in the world with the stage at 0
 
 
 class SimHardware:
@@ -47,37 +52,43 @@ class SimHardware:
     def __init__(self, cfg, seed=None):
         sim = cfg["simulator"]
         self.cfg = cfg
-        rng = np.random.default_rng(sim["seed"] if seed is None else seed)
+        seed = int(sim["seed"] if seed is None else seed)
         K0, dist0, size = nominal_intrinsics(cfg)
         origin = np.asarray(sim["stage_origin_mm"], float)
         d = np.asarray(sim["stage_direction"], float)
         self.axis = d / np.linalg.norm(d)
         self.sigma_mm = float(sim["stripe_sigma_mm"])
-        self.units = []
+        self.cameras, self.lasers = [], []
+        # each laser's and each camera's errors from its own stream: a unit keeps its errors
+        # whatever the number of units or cameras
         for u in cfg["units"]:
+            rng = np.random.default_rng([seed, 1000 + int(u["index"])])
+            n = _rotation(rng, sim["laser_tilt_error_deg"]) @ np.array([1.0, 0, 0])
+            L = nominal_laser_origin(cfg, u, 0.0) + origin + n * rng.normal(0, sim["laser_offset_error_mm"])
+            self.lasers.append(SimLaser(n, L))
+        for c in cfg["cameras"]:
+            rng = np.random.default_rng([seed, int(c["index"])])
             K = K0.copy()
             K[0, 0] *= 1 + rng.normal(0, sim["focal_error"])
             K[1, 1] = K[0, 0] * (1 + rng.normal(0, 0.002))
             K[0, 2] += rng.normal(0, sim["principal_point_error_px"])
             K[1, 2] += rng.normal(0, sim["principal_point_error_px"])
             dist = dist0 * (1 + rng.normal(0, 0.05, size=5))
-            R, C, L = nominal_unit_pose(cfg, u, 0.0)
+            R, C = nominal_camera_pose(cfg, c, 0.0)
             R = _rotation(rng, sim["camera_rotation_error_deg"]) @ R
             C = C + origin + rng.normal(0, sim["camera_position_error_mm"], 3)
-            n = _rotation(rng, sim["laser_tilt_error_deg"]) @ np.array([1.0, 0, 0])
-            L = L + origin + n * rng.normal(0, sim["laser_offset_error_mm"])
-            self.units.append(SimUnit(CameraModel(K, dist, size), R, C, n, L))
+            self.cameras.append(SimCamera(CameraModel(K, dist, size), R, C, int(c["unit"])))
 
     def camera_pose(self, k, stage_mm):
-        """(R world->camera, camera centre) with the carriage at stage_mm."""
-        u = self.units[k]
-        return u.R0.T, u.C0 + stage_mm * self.axis
+        """(R world->camera, camera centre) of camera k with the carriage at stage_mm."""
+        c = self.cameras[k]
+        return c.R0.T, c.C0 + stage_mm * self.axis
 
     def laser(self, j, stage_mm):
-        """(normal, offset d with n.p = d, fan origin) of laser j in the world at stage_mm."""
-        u = self.units[j]
-        p0 = u.laser_p0 + stage_mm * self.axis
-        return u.laser_n, float(u.laser_n @ p0), p0
+        """(normal, offset d with n.p = d, fan origin) of unit j's laser in the world at stage_mm."""
+        las = self.lasers[j]
+        p0 = las.p0 + stage_mm * self.axis
+        return las.n, float(las.n @ p0), p0
 
 
 # ------------------------------------------------------------------------ rasteriser
@@ -195,10 +206,21 @@ class MeshScene:
             n = -n
         self.N = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
         self._nv0 = np.einsum("ij,ij->i", self.N, self.V[self.F[:, 0]])
+        # shading normals: area-weighted vertex normals, interpolated across each face, as
+        # for the smooth skin the facets approximate (flat facets shade a grazing stripe in
+        # patches a few facets wide that no foot has)
+        vn = np.zeros_like(self.V)
+        for j in range(3):
+            np.add.at(vn, self.F[:, j], n)
+        self.VN = vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+        e = t[:, [1, 2, 0]] - t
+        self.max_edge = float(np.sqrt((e ** 2).sum(axis=2)).max()) if len(t) else 0.0
         self._sweeps = {}
 
-    def laser_image(self, camera, R_wc, C, laser, sigma_mm, peak, albedo):
-        """Float image of one laser sheet (n, d, fan origin) on the mesh seen by one camera."""
+    def laser_image(self, camera, R_wc, C, laser, sigma_mm, peak, albedo, smooth=True):
+        """Float image of one laser sheet (n, d, fan origin) on the mesh seen by one camera.
+
+        smooth: shade with interpolated vertex normals (else each facet's own normal)."""
         ln, ld, lo = laser
         w, h = camera.size
         img = np.zeros(h * w)
@@ -215,12 +237,10 @@ class MeshScene:
         xs = d[self.F[lit_f]]
         cx = float(C @ ln)
         lo_x, hi_x = min(xs.min(), cx), max(xs.max(), cx)
-        near = np.zeros(len(self.F), bool)
-        near[self._faces_along(ln, lo_x - 1.0, hi_x + 1.0)] = True
-        near &= self.N @ C > self._nv0              # front-facing: N.(C - corner 0) > 0
-        ids = np.flatnonzero(near)
+        near = self._faces_along(ln, lo_x - 1.0, hi_x + 1.0)
+        near = near[(self.N @ C)[near] > self._nv0[near]]   # front-facing: N.(C - corner 0) > 0
         vmask = np.zeros(len(self.V), bool)
-        vmask[self.F[ids].ravel()] = True
+        vmask[self.F[near].ravel()] = True
         vidx = np.flatnonzero(vmask)
         Vc = np.full((len(self.V), 3), np.nan)
         Vc[vidx] = (self.V[vidx] - C) @ R_wc.T
@@ -228,35 +248,48 @@ class MeshScene:
         okv = vidx[Vc[vidx, 2] > 1.0]
         uvV[okv] = _project(camera, Vc[okv])
         z = Vc[:, 2]
-        Fi = self.F[ids]
-        zF = z[Fi]
-        keep = _min3(zF) > 1.0                      # all corners in front of the camera
-        ids, Fi, zF = ids[keep], Fi[keep], zF[keep]
-        uF, vF = uvV[:, 0][Fi], uvV[:, 1][Fi]
-        lo_ = np.c_[_min3(uF), _min3(vF)]
-        hi_ = np.c_[_max3(uF), _max3(vF)]
-        inb = (hi_[:, 0] >= 0) & (hi_[:, 1] >= 0) & (lo_[:, 0] <= w - 1) & (lo_[:, 1] <= h - 1)
-        ids, Fi, zF, lo_, hi_ = ids[inb], Fi[inb], zF[inb], lo_[inb], hi_[inb]
-        uvF = uvV[Fi]
-        litm = np.zeros(len(self.F), bool)
-        litm[lit_f] = True
-        litm = litm[ids]
-        # the band: pixels of lit faces; then every other face whose box meets the band
-        # competes for them in the z-buffer
-        lit_local = np.flatnonzero(litm)
-        p1, t1, z1 = rasterise(uvF[lit_local], zF[lit_local], camera.size)
+
+        def faces(ids):
+            """Faces ids wholly in front of the camera and touching the image: (ids, corner
+            indices, corner depths, pixel box lo, hi)."""
+            Fi = self.F[ids]
+            zF = z[Fi]
+            keep = _min3(zF) > 1.0
+            ids, Fi, zF = ids[keep], Fi[keep], zF[keep]
+            uF, vF = uvV[:, 0][Fi], uvV[:, 1][Fi]
+            lo_ = np.c_[_min3(uF), _min3(vF)]
+            hi_ = np.c_[_max3(uF), _max3(vF)]
+            inb = (hi_[:, 0] >= 0) & (hi_[:, 1] >= 0) & (lo_[:, 0] <= w - 1) & (lo_[:, 1] <= h - 1)
+            return ids[inb], Fi[inb], zF[inb], lo_[inb], hi_[inb]
+
+        # the band: pixels of lit faces
+        lit_ids, lit_Fi, lit_z, _, _ = faces(lit_f)
+        p1, t1, z1 = rasterise(uvV[lit_Fi], lit_z, camera.size)
         if len(p1) == 0:
             return img.reshape(h, w)
         band = np.zeros(h * w, bool)
         band[p1] = True
-        other = np.flatnonzero(~litm)
-        bl = np.clip(np.ceil(lo_[other]).astype(np.int64), 0, [w - 1, h - 1])
-        bh = np.clip(np.floor(hi_[other]).astype(np.int64), 0, [w - 1, h - 1])
+        # every other face whose box meets the band competes for its pixels in the z-buffer;
+        # only faces with a corner within a face's size of the band's box can (most of the
+        # faces before the camera are nowhere near the stripe), which is tested per vertex
+        zmin = float(z[okv].min()) if len(okv) else 1.0
+        reach = self.max_edge * camera.K[0, 0] / max(zmin, 1.0) + 2.0
+        pu, pv = p1 % w, p1 // w
+        blo = np.array([pu.min(), pv.min()]) - reach
+        bhi = np.array([pu.max(), pv.max()]) + reach
+        vnear = np.zeros(len(self.V), bool)
+        vnear[okv] = ((uvV[okv] >= blo) & (uvV[okv] <= bhi)).all(axis=1)
+        near = near[vnear[self.F[near]].any(axis=1)]
+        islit = np.zeros(len(self.F), bool)
+        islit[lit_f] = True
+        other, Fo, zo, lo_, hi_ = faces(near[~islit[near]])
+        bl = np.clip(np.ceil(lo_).astype(np.int64), 0, [w - 1, h - 1])
+        bh = np.clip(np.floor(hi_).astype(np.int64), 0, [w - 1, h - 1])
         sel = (bh >= bl).all(axis=1)
         sel[sel] = _box_hits(band.reshape(h, w), bl[sel], bh[sel])
-        other = other[sel]
-        p2, t2, z2 = rasterise(uvF[other], zF[other], camera.size, band)
-        f_all = np.r_[ids[lit_local][t1], ids[other][t2]]
+        other, Fo, zo = other[sel], Fo[sel], zo[sel]
+        p2, t2, z2 = rasterise(uvV[Fo], zo, camera.size, band)
+        f_all = np.r_[lit_ids[t1], other[t2]]
         px, f = zbuffer(np.r_[p1, p2], f_all, np.r_[z1, z2], order_key=f_all)
         rays = camera.ray_map().reshape(-1, 3)[px]
         nw = self.N[f]
@@ -268,12 +301,33 @@ class MeshScene:
         p = X @ R_wc + C
         to_las = lo - p
         to_las /= np.linalg.norm(to_las, axis=1, keepdims=True)
+        if smooth:
+            nw = self._shading_normals(f, p)
         cos_l = np.einsum("ij,ij->i", nw, to_las)
         dist = p @ ln - ld
         val = peak * albedo * np.clip(cos_l, 0, 1) * np.exp(-0.5 * (dist / sigma_mm) ** 2)
         val[~np.isfinite(val) | (t <= 0)] = 0.0
         img[px] = val
         return img.reshape(h, w)
+
+    def _shading_normals(self, f, p):
+        """Vertex normals of faces f interpolated at their points p (barycentric)."""
+        tri = self.V[self.F[f]]
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+        e1, e2, q = b - a, c - a, p - a
+        d11, d12, d22 = (np.einsum("ij,ij->i", x, y) for x, y in ((e1, e1), (e1, e2), (e2, e2)))
+        q1, q2 = np.einsum("ij,ij->i", q, e1), np.einsum("ij,ij->i", q, e2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            den = d11 * d22 - d12 * d12
+            l1 = np.clip((d22 * q1 - d12 * q2) / den, 0, 1)
+            l2 = np.clip((d11 * q2 - d12 * q1) / den, 0, 1)
+        l0 = np.clip(1 - l1 - l2, 0, 1)
+        vn = self.VN[self.F[f]]
+        n = l0[:, None] * vn[:, 0] + l1[:, None] * vn[:, 1] + l2[:, None] * vn[:, 2]
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        bad = ~np.isfinite(n).all(axis=1)
+        n[bad] = self.N[f[bad]]
+        return n
 
     def _front(self, ids, C):
         """Which of the faces ids face the point C."""
@@ -313,13 +367,16 @@ class VirtualScene:
         self.hw = hardware or SimHardware(cfg)
         self.mesh = mesh
         self.noise = float(self.sim["noise_sigma"] if noise_sigma is None else noise_sigma)
-        self.rng = np.random.default_rng((self.sim["seed"] if seed is None else seed) + 1)
+        if seed is None:
+            seed = self.sim.get("noise_seed", self.sim["seed"])
+        self.rng = np.random.default_rng(seed + 1)
         self._ambient = {}
+        self._bank = None
 
     def ambient(self, k):
         """A smooth ambient-light background of camera k (the same in every frame)."""
         if k not in self._ambient:
-            cam = self.hw.units[k].camera
+            cam = self.hw.cameras[k].camera
             w, h = cam.size
             r = np.random.default_rng(1000 + k)
             u, v = np.meshgrid(np.linspace(0, 1, w), np.linspace(0, 1, h))
@@ -330,25 +387,34 @@ class VirtualScene:
         return self._ambient[k]
 
     def _finish(self, img):
-        """Sensor noise, then rounding (half to even) and saturation to 8 bits."""
+        """Sensor noise, then rounding (half to even) and saturation to 8 bits.
+
+        The noise of a frame is a window, at a random offset, of a bank of independent
+        normal samples drawn once (four frames' worth): drawing 300 000 normals per frame
+        was a third of the cost of a frame.  Two frames share a pixel's sample only if
+        their offsets are equal, so the laser-on/off difference keeps independent noise."""
         import cv2
         if self.noise > 0:
-            n = self.rng.standard_normal(img.shape, dtype=np.float32)
-            n *= self.noise
-            return cv2.add(img, n, dtype=cv2.CV_8U)
+            n = img.size
+            if self._bank is None or len(self._bank) < 4 * n:
+                self._bank = self.rng.standard_normal(4 * n, dtype=np.float32)
+            o = int(self.rng.integers(0, len(self._bank) - n))
+            noise = self._bank[o:o + n].reshape(img.shape) * np.float32(self.noise)
+            return cv2.add(img, noise, dtype=cv2.CV_8U)
         return cv2.add(img, 0.0, dtype=cv2.CV_8U)
 
     def frame(self, k, stage_mm, lasers_on=()):
         """Camera k's 8-bit image with the carriage at stage_mm and the given lasers on."""
         img = self.ambient(k)
-        unit = self.hw.units[k]
+        cam = self.hw.cameras[k]
         R_wc, C = self.hw.camera_pose(k, stage_mm)
         for j in lasers_on:
             if self.mesh is None:
                 continue
-            las = self.mesh.laser_image(unit.camera, R_wc, C, self.hw.laser(j, stage_mm),
+            las = self.mesh.laser_image(cam.camera, R_wc, C, self.hw.laser(j, stage_mm),
                                         self.hw.sigma_mm, float(self.sim["laser_peak"]),
-                                        float(self.sim["albedo"]))
+                                        float(self.sim["albedo"]),
+                                        bool(self.sim.get("smooth_shading", True)))
             img = img + las
             self._artefacts(las, img)
         return self._finish(img)
@@ -410,8 +476,13 @@ def board_image(camera, R_bc, t_bc, inner, square, light, albedo=(0.12, 0.9), no
     sub-pixel accurate, as with a real lens's blur.
     """
     cols, rows = inner
-    w, h = camera.size
-    rays = camera.ray_map().reshape(-1, 3)
+    W, H = camera.size
+    x0, y0, x1, y1 = _board_box(camera, R_bc, t_bc, inner, square)
+    w, h = x1 - x0, y1 - y0
+    full = np.full((H, W), float(background))
+    if w <= 0 or h <= 0:
+        return _finish_board(full, noise, rng)
+    rays = camera.ray_map()[y0:y1, x0:x1].reshape(-1, 3)
     nb = R_bc[:, 2]
     M = np.c_[nb, R_bc[:, 0], R_bc[:, 1]] if laser is None else \
         np.c_[nb, R_bc[:, 0], R_bc[:, 1], np.asarray(laser[0], float)]
@@ -438,11 +509,42 @@ def board_image(camera, R_bc, t_bc, inner, square, light, albedo=(0.12, 0.9), no
         dist = t * P[3] - d
         cos_i = np.abs(dn) / np.linalg.norm(rays, axis=1).reshape(h, w)
         img = img + np.where(on, laser_peak * alb * cos_i * np.exp(-0.5 * (dist / laser_sigma) ** 2), 0)
-    img = np.nan_to_num(img)
+    full[y0:y1, x0:x1] = np.nan_to_num(img)
+    return _finish_board(full, noise, rng)
+
+
+def _finish_board(img, noise, rng):
+    """Sensor noise, rounding (half to even) and saturation to 8 bits, as for scan frames."""
+    import cv2
     if noise > 0:
         rng = rng or np.random.default_rng(0)
-        img = img + rng.normal(0, noise, img.shape)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        n = rng.standard_normal(img.shape, dtype=np.float32)
+        n *= np.float32(noise)
+        return cv2.add(img.astype(np.float32), n, dtype=cv2.CV_8U)
+    return cv2.add(img.astype(np.float32), 0.0, dtype=cv2.CV_8U)
+
+
+def _board_box(camera, R_bc, t_bc, inner, square, pad=4):
+    """Pixel box [x0, x1) x [y0, y1) holding the board and its margin (only its pixels are
+    worth computing; the rest of the frame is background).  The outline is sampled along
+    its edges, which the lens bends; the whole frame when part of it is behind the camera."""
+    cols, rows = inner
+    sq = float(square)
+    m = 1.8 * sq
+    a0, a1, b0, b1 = -m, (cols - 1) * sq + m, -m, (rows - 1) * sq + m
+    s = np.linspace(0, 1, 24)
+    edge = np.r_[np.c_[a0 + s * (a1 - a0), np.full_like(s, b0)], np.c_[a0 + s * (a1 - a0), np.full_like(s, b1)],
+                 np.c_[np.full_like(s, a0), b0 + s * (b1 - b0)], np.c_[np.full_like(s, a1), b0 + s * (b1 - b0)]]
+    pc = np.c_[edge, np.zeros(len(edge))] @ np.asarray(R_bc).T + np.asarray(t_bc)
+    W, H = camera.size
+    if (pc[:, 2] <= 1.0).any():
+        return 0, 0, W, H
+    uv = camera.project(pc)
+    x0 = int(np.clip(np.floor(uv[:, 0].min()) - pad, 0, W))
+    x1 = int(np.clip(np.ceil(uv[:, 0].max()) + pad + 1, 0, W))
+    y0 = int(np.clip(np.floor(uv[:, 1].min()) - pad, 0, H))
+    y1 = int(np.clip(np.ceil(uv[:, 1].max()) + pad + 1, 0, H))
+    return x0, y0, x1, y1
 
 
 def look_at_board(centre_cam, normal_toward_cam, spin_rad, inner, square):
@@ -461,23 +563,25 @@ def look_at_board(centre_cam, normal_toward_cam, spin_rad, inner, square):
     return R, t
 
 
-def rig_board_pose(cfg, k):
-    """Pose (R board->global, origin) of rig board k: the global frame is the rig's.
+def rig_board_pose(cfg, j):
+    """Pose (R board->global, origin) of rig board j: the global frame is the rig's.
 
-    Board k stands at the rig's reference plane x = 0, board_radius_mm from the axis point
-    toward unit k, facing unit k's camera as designed.  The rig is a machined part: these
-    poses are known exactly and define the scanner's global frame.
+    Board j stands at the rig's reference plane x = 0, board_radius_mm from the axis point
+    toward unit j, facing the middle of the unit's cameras as designed (one camera: straight
+    at it; one ahead of the sheet and one behind: outward, seen by both at the triangulation
+    angle).  The rig is a machined part: these poses are known exactly and define the
+    scanner's global frame.
     """
     rig = cfg["calibration"]["rig"]
-    u = cfg["units"][k]
+    u = cfg["units"][j]
     lay = cfg["layout"]
     th = np.radians(u["angle_deg"])
     radial = np.array([0.0, np.cos(th), np.sin(th)])
     tangent = np.array([0.0, -np.sin(th), np.cos(th)])
     axis_pt = np.array([0.0, *np.asarray(lay["axis_point_mm"], float)[1:]])
     centre = axis_pt + float(rig["board_radius_mm"]) * radial
-    cam = axis_pt + float(lay["camera_radius_mm"]) * radial + [u["camera_offset_mm"], 0, 0]
-    z = centre - cam                          # board z points away from the camera
+    cam = axis_pt + float(lay["camera_radius_mm"]) * radial + [float(u["rig_offset_mm"]), 0, 0]
+    z = centre - cam                          # board z points away from the camera(s)
     z /= np.linalg.norm(z)
     x = tangent - (tangent @ z) * z
     x /= np.linalg.norm(x)
@@ -521,7 +625,7 @@ def _random_board(camera, rng, inner, square, centre_fn, tilt_deg=35.0, tries=20
 def simulated_calibration_images(cfg, hw=None, noise_sigma=None, seed=0, progress=None):
     """Everything calibration.calibrate() needs, rendered from the simulated hardware.
 
-    Per unit: boards held in front of the camera (intrinsics), boards held in the laser
+    Per camera: boards held in front of it (intrinsics), boards held in its unit's laser
     sheet (laser on and off), and the rig at each stage offset of calibration.
     """
     with small_problems():                  # per-pixel products of 3-vectors: no BLAS threads
@@ -538,8 +642,8 @@ def _calibration_images(cfg, hw, noise_sigma, seed, progress):
     albedo = tuple(sim.get("board_albedo", (0.12, 0.9)))
     ref = float(rig["reference_stage_mm"])
     out = []
-    for k, unit in enumerate(hw.units):
-        cam = unit.camera
+    for k, sc in enumerate(hw.cameras):
+        cam = sc.camera
         w, h = cam.size
 
         def centre_free():
@@ -551,7 +655,7 @@ def _calibration_images(cfg, hw, noise_sigma, seed, progress):
             R, t = _random_board(cam, rng, inner, sq, centre_free)
             intrinsic.append(board_image(cam, R, t, inner, sq, 120.0, albedo, noise, rng))
         R_wc, C = hw.camera_pose(k, ref)
-        n_w, d_w, _ = hw.laser(k, ref)
+        n_w, d_w, _ = hw.laser(sc.unit, ref)
         n_c, d_c = R_wc @ n_w, d_w - n_w @ C
 
         def centre_laser():
@@ -568,12 +672,12 @@ def _calibration_images(cfg, hw, noise_sigma, seed, progress):
             on = board_image(cam, R, t, inner, sq, 60.0, albedo, noise, rng, laser=(n_c, d_c), **kw)
             laser.append((on, off))
         rig_imgs = {}
-        Rb, ob = rig_board_pose(cfg, k)
+        Rb, ob = rig_board_pose(cfg, sc.unit)
         for off_mm in cc["stage_axis_offsets_mm"]:
             R_wc, C = hw.camera_pose(k, ref + float(off_mm))
             rig_imgs[float(off_mm)] = board_image(cam, R_wc @ Rb, R_wc @ (ob - C), rig["inner_corners"],
                                                   rig["square_mm"], 120.0, albedo, noise, rng)
         out.append({"intrinsic": intrinsic, "laser": laser, "rig": rig_imgs})
         if progress:
-            progress(k + 1, len(hw.units), f"rendered calibration views of unit {k}")
+            progress(k + 1, len(hw.cameras), f"rendered calibration views of camera {k}")
     return out

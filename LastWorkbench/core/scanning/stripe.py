@@ -5,9 +5,16 @@ FabScanPi) and Steger's Hessian line detector (Steger 1998, "An unbiased detecto
 curvilinear structures"), the sub-pixel reference.  Both run on the laser-on minus
 laser-off difference, so ambient light cancels.  Columns are rejected rather than
 guessed when the stripe is saturated (a saturated, flat-topped profile biases both
-estimators), when a second peak of comparable height competes (a reflection), when the
-profile is too wide or too narrow to be the laser (stray light, a hot pixel), or when the
-window would leave the image: no index ever falls outside it (Horus crashed on that).
+estimators), when a second stripe-shaped peak of comparable height competes (a reflection)
+and the column does not continue the stripe of its neighbours, when the profile is too
+wide or too narrow to be the laser (stray light, a hot pixel) or lopsided (cut by an edge),
+or when the window would leave the image: no index ever falls outside it (Horus crashed
+on that).
+
+Where a laser sheet grazes the surface (the heel and toe caps, nearly parallel to the
+sheets) the stripe is wide and dim, its light spread over many rows: each column's window
+grows with its profile, Steger's scale with its width, and the thresholds are the
+config's (resources/scanners/README.md).
 
 Written by hand because OpenCV has no stripe-centre extractor; vectorised over columns.
 """
@@ -24,16 +31,28 @@ REJECT_REASONS = ("no stripe", "border", "saturated", "ambiguous", "width", "ste
 class StripeParams:
     method: str = "centroid"       # "centroid" or "steger"
     threshold: float = 20.0        # minimum laser-on minus laser-off grey level at the peak
-    window_px: int = 5             # half window of the centroid, pixels
+    window_px: int = 5             # smallest half window of the centroid, pixels
+    max_window_px: int = 24        # largest: a wide (grazing) stripe's window grows to hold it
+    lobe_fraction: float = 0.5     # a profile's extent: the rows above this fraction of its peak
+    window_factor: float = 2.5     # the window: this many times the extent (each side)
+    weight_floor: float = 0.1      # centroid weights: the profile less this fraction of its top
+    detect_blur_px: int = 0        # the peak search averages 2n + 1 columns (and 3 rows)
+    centroid_blur_px: int = 0      # the centroid averages 2n + 1 columns
     saturation: int = 250          # a laser-on pixel at or above this is saturated
     min_sigma_px: float = 0.4      # plausible stripe widths (second moment), pixels
     max_sigma_px: float = 4.0
-    ambiguity_ratio: float = 0.6   # a second peak above this fraction of the first rejects the column
+    max_skew: float = 0.0          # a profile more lopsided than this (third moment) is cut (0: off)
+    ambiguity_ratio: float = 0.6   # a second peak above this fraction of the first rejects the column...
+    track_px: int = 0              # ...unless it continues the stripe of accepted columns this near
     channel: str = "red"           # colour frames: which channel holds the laser
-    steger_sigma_px: float = 1.5   # Gaussian derivative scale of Steger's method
+    steger_sigma_px: float = 1.5   # Gaussian derivative scale of Steger's method (sharp stripes)
+    steger_scale: float = 0.7      # wider profiles: scale >= this x their sigma, in doubling steps
+    steger_levels: int = 3         # ... up to steger_sigma_px x 2^(levels - 1)
     max_disagreement_px: float = 0.3   # Steger vs centroid: more means a cut, lopsided profile
+    disagreement_sigmas: float = 0.1   # (a wide profile's centroid is allowed this x its sigma)
     end_trim_px: int = 8           # columns dropped at each end of a stripe run (occlusion cuts)
-    max_step_px: float = 1.5       # a jump of v between neighbouring columns ends a run
+    max_step_px: float = 1.5       # a jump of v between neighbouring columns ends a run...
+    step_sigmas: float = 0.0       # ...unless within this many profile widths (sigma, px)
     min_run_px: int = 6            # shorter runs (after trimming) are dropped
 
     @classmethod
@@ -49,6 +68,8 @@ class Stripe:
     peak: np.ndarray               # (N,) peak height above ambient
     sigma: np.ndarray              # (N,) stripe width (second moment), pixels
     rejected: dict                 # reason -> count of columns
+    flux: np.ndarray = None        # (N,) the profile's sum above its floor (grey levels x px)
+    skew: np.ndarray = None        # (N,) the profile's third moment / sigma^3 (0: symmetric)
 
 
 _CHANNEL = {"blue": 0, "green": 1, "red": 2}
@@ -94,13 +115,22 @@ def extract(diff, on=None, params=None, mask=None):
     on: the raw laser-on frame for the saturation test (None skips it).  mask: optional
     bool image; columns whose peak falls outside it are ignored (used for the board
     during calibration).
+
+    Each column's window is sized to its profile: 2.5 times the rows around the peak still
+    above lobe_fraction of it (half height: 3 sigma of a Gaussian), at least window_px and
+    at most max_window_px each side.  A sharp stripe keeps a small window; a wide, dim one (the sheet grazing
+    the surface at the heel and toe caps, or a stripe running steeply across the columns)
+    gets a window that holds all of it, so its centroid is not cut off and its own
+    shoulders do not count as a second peak.
     """
     p = params or StripeParams()
     d = np.asarray(diff, np.float32)
     h, w = d.shape
     hw = int(p.window_px)
+    W = max(int(p.max_window_px), hw)
     rejected = dict.fromkeys(REJECT_REASONS, 0)
-    ds = cv2.blur(d, (1, 3))                          # 3-row box: robust peak search
+    dc = cv2.blur(d, (1 + 2 * int(p.centroid_blur_px), 1)) if p.centroid_blur_px else d
+    ds = cv2.blur(d, (1 + 2 * int(p.detect_blur_px), 3))   # robust peak search
     if mask is not None:
         ds = np.where(mask, ds, 0)
     cols = np.arange(w)
@@ -108,77 +138,160 @@ def extract(diff, on=None, params=None, mask=None):
     pk = ds[r, cols]
     ok = pk >= p.threshold
     rejected["no stripe"] = int((~ok).sum())
-    margin = hw + 1
-    if p.method == "steger":
-        m, _ = _steger_kernels(p.steger_sigma_px)
-        margin = max(margin, m + 1)
-    inside = (r >= margin) & (r <= h - 1 - margin)
-    if p.method == "steger":
-        inside &= (cols >= margin) & (cols <= w - 1 - margin)
-    rejected["border"] = int((ok & ~inside).sum())
-    ok &= inside
-    c = cols[ok]
-    rr = r[ok]
-    offs = np.arange(-hw, hw + 1)
-    rows = rr[:, None] + offs                          # in range: margin checked above
-    vals = d[rows, c[:, None]].astype(np.float64)
-    base = np.linspace(0, 1, 2 * hw + 1)
-    left, right = vals[:, :2].mean(axis=1), vals[:, -2:].mean(axis=1)
-    vals = vals - (left[:, None] + (right - left)[:, None] * base)   # linear stray-light floor
-    top = vals.max(axis=1)
-    wts = np.clip(vals - 0.1 * top[:, None], 0, None)
+    c, rr, pko = cols[ok], r[ok], pk[ok]
+    offs = np.arange(-W, W + 1)
+    rows = rr[:, None] + offs
+    inimg = (rows >= 0) & (rows <= h - 1)
+    rows_c = np.clip(rows, 0, h - 1)
+    above = (ds[rows_c, c[:, None]] > p.lobe_fraction * pko[:, None]) & inimg
+    ext = np.maximum(np.cumprod(above[:, W + 1:], axis=1).sum(axis=1),
+                     np.cumprod(above[:, W - 1::-1], axis=1).sum(axis=1))
+    hwc = np.clip(np.ceil(p.window_factor * ext).astype(np.int64) + 1, hw, W)
+    margin = hwc + 1
+    inside = (rr >= margin) & (rr <= h - 1 - margin)
+    rejected["border"] = int((~inside).sum())
+    c, rr, pko, hwc, rows_c = c[inside], rr[inside], pko[inside], hwc[inside], rows_c[inside]
+    win = np.abs(offs)[None, :] <= hwc[:, None]
+    strip = dc[rows_c, c[:, None]].astype(np.float64)
+    i0, i1 = W - hwc, W + hwc                         # the window's first and last rows
+    take = lambda j: strip[np.arange(len(c)), j]      # noqa: E731
+    left = 0.5 * (take(i0) + take(i0 + 1))
+    right = 0.5 * (take(i1 - 1) + take(i1))
+    frac = (offs[None, :] + hwc[:, None]) / (2.0 * hwc[:, None])
+    vals = np.where(win, strip - (left[:, None] + (right - left)[:, None] * frac), 0.0)
+    top = vals.max(axis=1)                            # linear stray-light floor removed
+    flux = vals.sum(axis=1)
+    wts = np.clip(vals - p.weight_floor * top[:, None], 0, None)
     sw = wts.sum(axis=1)
     good = sw > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         cen = (wts * offs).sum(axis=1) / sw
         sig = np.sqrt((wts * (offs - cen[:, None]) ** 2).sum(axis=1) / sw)
+        skew = (wts * (offs - cen[:, None]) ** 3).sum(axis=1) / sw / sig ** 3
     keep = good.copy()
     if on is not None:
         o = _grey(on, p.channel)
-        sat = (o[rows, c[:, None]] >= p.saturation).sum(axis=1) >= 2
+        sat = ((o[rows_c, c[:, None]] >= p.saturation) & win).sum(axis=1) >= 2
         rejected["saturated"] = int((keep & sat).sum())
         keep &= ~sat
     # a competing peak outside the window: a reflection or a second surface
-    ds2 = ds.copy()
-    br = np.clip(r[:, None] + np.arange(-hw - 2, hw + 3), 0, h - 1)
-    ds2[br, cols[:, None]] = 0
-    second = ds2.max(axis=0)[ok]
-    amb = second > p.ambiguity_ratio * pk[ok]
-    rejected["ambiguous"] = int((keep & amb).sum())
-    keep &= ~amb
+    ds2 = ds[:, c]                                    # (a copy) with each window blanked
+    bo = np.arange(-W - 2, W + 3)
+    brow = rr[:, None] + bo
+    blank = (np.abs(bo)[None, :] <= (hwc + 2)[:, None]) & (brow >= 0) & (brow <= h - 1)
+    ds2[brow[blank], np.nonzero(blank)[0]] = 0
+    r2 = np.argmax(ds2, axis=0)
+    second = ds2[r2, np.arange(len(c))]
+    amb = second > p.ambiguity_ratio * pko
+    if amb.any():
+        # ... if it is shaped like a stripe: broad stray light (wider at half height than
+        # the widest stripe accepted) competes with nothing
+        j = np.flatnonzero(amb)
+        rows2 = r2[j, None] + offs
+        in2 = (rows2 >= 0) & (rows2 <= h - 1)
+        up = (ds2[np.clip(rows2, 0, h - 1), j[:, None]] > 0.5 * second[j, None]) & in2
+        ext2 = np.maximum(np.cumprod(up[:, W + 1:], axis=1).sum(axis=1),
+                          np.cumprod(up[:, W - 1::-1], axis=1).sum(axis=1))
+        amb[j[ext2 > 1.18 * p.max_sigma_px + 1]] = False
     # a Gaussian truncated at 10 % of its height has a second moment of about 0.8 sigma
     wid = ~((sig >= 0.8 * p.min_sigma_px) & (sig <= 0.8 * p.max_sigma_px))
+    v = rr + cen
     rejected["width"] = int((keep & wid).sum())
     keep &= ~wid
-    v = rr + cen
+    # a profile cut by an edge (a hole's or the scan's rim, an occluding contour running
+    # along the stripe) is lopsided, its centroid biased by up to half its width
+    lop = ~(np.abs(skew) <= p.max_skew) if p.max_skew > 0 else np.zeros(len(c), bool)
+    rejected["asymmetric"] = int((keep & lop).sum())
+    keep &= ~lop
+    amb &= keep
+    keep &= ~amb
+    if p.track_px and amb.any():
+        rescued = _continues(c, v, keep, amb, sig / 0.8, p)
+        keep |= rescued
+        amb &= ~rescued
+    rejected["ambiguous"] = int(amb.sum())
     u = c.astype(np.float64)
     if p.method == "steger":
-        vc = v
-        u, v, st_ok = _steger(d, c, np.rint(v).astype(np.int64), p.steger_sigma_px)
+        # scale selection: the derivative scale grows with the profile (doubling steps),
+        # so a wide grazing stripe is a clear ridge at its own scale, not flat noise
+        s0 = float(p.steger_sigma_px)
+        lvl = np.clip(np.ceil(np.log2(np.maximum(p.steger_scale * sig / 0.8 / s0, 1.0))), 0,
+                      p.steger_levels - 1).astype(int)
+        vc, v, u = v, v.copy(), u.copy()
+        st_ok = np.zeros(len(c), bool)
+        for L in np.unique(lvl[keep]):
+            sel = np.flatnonzero(keep & (lvl == L))
+            sc = s0 * 2.0 ** L
+            m = int(np.ceil(3 * sc))
+            vi = np.rint(vc[sel]).astype(np.int64)
+            edge = (vi < m + 1) | (vi > h - 2 - m) | (c[sel] < m + 1) | (c[sel] > w - 2 - m)
+            rejected["border"] += int(edge.sum())
+            keep[sel[edge]] = False
+            sel, vi = sel[~edge], vi[~edge]
+            u[sel], v[sel], st_ok[sel] = _steger(d, c[sel], vi, sc)
         rejected["steger"] = int((keep & ~st_ok).sum())
         keep &= st_ok
-        lop = np.abs(v - vc) > p.max_disagreement_px
-        rejected["asymmetric"] = int((keep & lop).sum())
+        lop = np.abs(v - vc) > np.maximum(p.max_disagreement_px, p.disagreement_sigmas * sig / 0.8)
+        rejected["asymmetric"] += int((keep & lop).sum())
         keep &= ~lop
-    ends = _trim_runs(c[keep], v[keep], p)
+    ends = _trim_runs(c[keep], v[keep], p, sig[keep] / 0.8)
     rejected["stripe end"] = int((~ends).sum())
     idx = np.flatnonzero(keep)[ends]
     uv = np.c_[u, v][idx]
-    return Stripe(uv, c[idx], top[idx], sig[idx] / 0.8, rejected)
+    return Stripe(uv, c[idx], top[idx], sig[idx] / 0.8, rejected, flux[idx], skew[idx])
 
 
-def _trim_runs(cols, v, p):
+def _continues(cols, v, keep, cand, sigma, p):
+    """Which candidate columns (cand: rejected as ambiguous) carry on a stripe accepted in
+    the columns next to them: their main peak lies where the neighbours within track_px
+    columns put the stripe.  Grown outward from the accepted runs a column at a time, so
+    a stretch of columns under a reflection or stray light keeps the stripe it continues;
+    a column on its own, with no accepted neighbour, stays rejected."""
+    n = len(cols)
+    ok = keep.copy()
+    cidx = np.full(int(cols.max()) + 1 if n else 0, -1)
+    cidx[cols] = np.arange(n)
+    todo = np.flatnonzero(cand)
+    for _ in range(64):
+        if not len(todo):
+            break
+        near = []
+        for side in (-1, 1):                 # the nearest accepted column on each side
+            best = np.full(len(todo), np.nan)
+            for dcol in range(int(p.track_px), 0, -1):
+                q = cols[todo] + side * dcol
+                j = np.where((q >= 0) & (q < len(cidx)), cidx[np.clip(q, 0, len(cidx) - 1)], -1)
+                hit = (j >= 0) & ok[np.maximum(j, 0)]
+                best = np.where(hit, v[np.maximum(j, 0)], best)
+            near.append(best)
+        a, b = near
+        pred = np.where(np.isnan(a), b, np.where(np.isnan(b), a, 0.5 * (a + b)))
+        tol = np.maximum(p.max_step_px, sigma[todo])
+        good = np.isfinite(pred) & (np.abs(v[todo] - pred) <= tol)
+        if not good.any():
+            break
+        ok[todo[good]] = True
+        todo = todo[~good]
+    return ok & cand
+
+
+def _trim_runs(cols, v, p, sigma=None):
     """Keep mask that drops the ends of every run of neighbouring columns.
 
     Where the stripe is cut (an occluding edge, a hole, the edge of the lit surface) the
     last columns hold part of a profile, whose centre is biased by up to a pixel; the
-    run ends are cut off instead of trusted.
+    run ends are cut off instead of trusted.  Neighbouring columns belong to one run
+    while their centres differ by at most max_step_px or step_sigmas profile widths (a
+    stripe crossing the columns steeply has a correspondingly wide column profile).
     """
     n = len(cols)
     keep = np.zeros(n, bool)
     if n == 0:
         return keep
-    brk = np.r_[True, (np.diff(cols) != 1) | (np.abs(np.diff(v)) > p.max_step_px)]
+    step = np.full(n - 1, float(p.max_step_px))
+    if sigma is not None and n > 1:
+        step = np.maximum(step, p.step_sigmas * 0.5 * (sigma[1:] + sigma[:-1]))
+    brk = np.r_[True, (np.diff(cols) != 1) | (np.abs(np.diff(v)) > step)]
     starts = np.flatnonzero(brk)
     stops = np.r_[starts[1:], n]
     t = int(p.end_trim_px)
@@ -189,7 +302,8 @@ def _trim_runs(cols, v, p):
 
 
 def _steger(d, c, r, sigma):
-    """Steger's sub-pixel line points at pixels (r, c): Hessian normal, second-order step."""
+    """Steger's sub-pixel line points at pixels (r, c): Hessian normal, second-order step.
+    The patches must lie inside the image (the caller checks 3 sigma margins)."""
     if sigma not in _KERNELS:
         _KERNELS[sigma] = _steger_kernels(sigma)
     m, ks = _KERNELS[sigma]
@@ -197,6 +311,7 @@ def _steger(d, c, r, sigma):
     if len(c) == 0:
         return c.astype(np.float64), r.astype(np.float64), np.zeros(0, bool)
     r = np.clip(r, m, h - 1 - m)                       # stays inside: margins were checked
+    c = np.clip(c, m, w - 1 - m)
     off = np.arange(-m, m + 1)
     patches = d[(r[:, None] + off)[:, :, None], (c[:, None] + off)[:, None, :]]
     ru, rv, ruu, ruv, rvv = (patches.reshape(len(c), -1).astype(np.float64) @ ks.T).T

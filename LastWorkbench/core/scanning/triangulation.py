@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-12)
-_RAY_MAPS = {}                         # (K, dist, size) -> ray map, a few cameras' worth
+_RAY_MAPS = {}                         # (K, dist, size) -> ray map, a few scanners' cameras
 
 
 @dataclass
@@ -49,7 +49,7 @@ class CameraModel:
                 u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
                 m = self.rays(np.c_[u.ravel(), v.ravel()]).reshape(h, w, 3)
                 m.flags.writeable = False
-                if len(_RAY_MAPS) >= 8:
+                if len(_RAY_MAPS) >= 16:
                     _RAY_MAPS.pop(next(iter(_RAY_MAPS)))
                 _RAY_MAPS[key] = m
             self._map = m
@@ -102,12 +102,13 @@ def triangulate_pixels(uv, camera, plane_cam):
 
 @dataclass
 class UnitGeometry:
-    """One calibrated laser+camera unit: what triangulation needs, nothing else."""
+    """One calibrated camera and the laser sheet of its unit: what triangulation needs."""
     camera: CameraModel
     R: np.ndarray                      # camera -> global rotation at the reference stage position
     t: np.ndarray                      # camera centre in the global frame at the reference position
-    plane_n: np.ndarray                # laser plane in the camera frame: n.p = d
+    plane_n: np.ndarray                # its unit's laser plane in the camera frame: n.p = d
     plane_d: float
+    unit: int = 0                      # the laser+camera unit (laser) the camera belongs to
 
     def to_global(self, pts_cam, stage_offset, axis):
         """Camera points to the global frame with the carriage moved stage_offset mm along axis."""
@@ -115,7 +116,8 @@ class UnitGeometry:
 
 
 def unit_points(uv, unit, stage_mm, ref_mm, axis):
-    """Stripe pixels of one unit at one stage position to global points (NaN rows dropped)."""
+    """Stripe pixels of one camera (a UnitGeometry) at one stage position to global points
+    (NaN rows dropped)."""
     pc = triangulate_pixels(uv, unit.camera, (unit.plane_n, unit.plane_d))
     ok = np.isfinite(pc).all(axis=1)
     return unit.to_global(pc[ok], stage_mm - ref_mm, axis), ok
@@ -126,8 +128,13 @@ class Section:
     index: int
     stage_mm: float
     points: np.ndarray                 # (N, 3) global frame
-    units: np.ndarray                  # (N,) unit index of each point
+    units: np.ndarray                  # (N,) unit (laser sheet) of each point
+    cameras: np.ndarray = None         # (N,) camera that saw each point
     notes: list = field(default_factory=list)
+    gap_deg: float = 360.0             # largest angular gap about the centroid (section_gaps)
+    gap_mm: float = float("inf")       # largest step between angular neighbours, mm
+    closed: bool = False               # both within the config's bounds
+    flux: np.ndarray = None            # (N,) stripe flux of each point's column (stripe.py)
 
 
 def clean_section(points, units, axis, centre, max_radius=None, k=8, cut_mm=0.3, mad_k=6.0):
@@ -185,3 +192,30 @@ def angular_gap_deg(points, centre, axis):
     ang = np.sort(np.arctan2(rel @ e2, rel @ e1))
     gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
     return float(np.degrees(gaps.max()))
+
+
+def section_closure(points, axis):
+    """How closed a section is: (largest angular gap in degrees about its centroid, that
+    gap's length in mm), in the plane across the stage axis.
+
+    The angle is what the Fit stage counts a gap by; the length (the angle times the mean
+    radius of the two points either side) says how much surface it leaves out: at a
+    small section a large angle is a short gap.  (360, inf) for fewer than 3 points."""
+    p = np.asarray(points, float)
+    if len(p) < 3:
+        return 360.0, float("inf")
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    e1 = np.cross(axis, [0.0, 0.0, 1.0])
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.cross(axis, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    rel = p - p.mean(axis=0)
+    q = np.c_[rel @ e1, rel @ e2]
+    ang = np.arctan2(q[:, 1], q[:, 0])
+    o = np.argsort(ang)
+    ang, rad = ang[o], np.hypot(q[o, 0], q[o, 1])
+    gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
+    i = int(np.argmax(gaps))
+    length = gaps[i] * 0.5 * (rad[i] + rad[(i + 1) % len(rad)])
+    return float(np.degrees(gaps[i])), float(length)
