@@ -14,6 +14,8 @@ CANDIDATES = [
     "/usr/lib64/freecad/lib64",          # Fedora
     "/opt/freecad/lib",
 ] + sorted(glob.glob("/usr/lib/freecad*/lib"))
+if os.environ.get("CONDA_PREFIX"):     # conda-forge's freecad (0.21 .. 1.x)
+    CANDIDATES.append(os.path.join(os.environ["CONDA_PREFIX"], "lib"))
 
 
 def import_freecad():
@@ -31,3 +33,16 @@ def import_freecad():
             "FreeCAD's Python modules were not found; run `make setup` or set "
             "LASTWB_FREECAD_LIB to the folder holding FreeCAD.so") from exc
     return sys.modules["FreeCAD"]
+
+
+def freecad_version(FreeCAD=None):
+    """(major, minor) of the running FreeCAD, e.g. (0, 20) or (1, 1); (0, 0) if unknown.
+
+    FreeCAD.Version() is a list of strings ['0', '20', '2', ...] on every release."""
+    if FreeCAD is None:
+        FreeCAD = sys.modules.get("FreeCAD") or import_freecad()
+    try:
+        v = FreeCAD.Version()
+        return int(v[0]), int(str(v[1]).split(".")[0])
+    except (AttributeError, IndexError, TypeError, ValueError):
+        return (0, 0)

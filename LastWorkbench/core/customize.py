@@ -971,6 +971,12 @@ def skin_sections(sections, ends=None):
     return _skin(shape_point_grid(sections, _axis(sections)), ends)
 
 
+def skin_grid(grid, ends=None):
+    """4.3 for a grid of shape points (n_sections, 180, 3) as Customize skins it (its
+    CustomizeResult.grid: smoothed in V, about the scaled last's axis), closed on ends."""
+    return _skin(np.asarray(grid, float), ends)
+
+
 def _skin(grid, ends=None):
     """skin.skin, closed on the heel point and the toe tip (skin.close_ends); its knot
     insertion indexes past the end when the toe-end row is the worst (an IndexError in

@@ -1,9 +1,11 @@
 """The CustomLast document object: a parametric custom last (paper sections 4.1-4.3).
 
 Linked to the foot scan, to the StandardLast object it is customized from (Base), and to
-the foot's Fit and Segmentation; changing an allowance override, the StandardLast (its
-ShoeType or LastName) or the foot marks it for recompute, which runs the core Customize
-stage again.  Its Shape is the custom sections after 4.1 scaling and 4.2 local
+the foot's Fit and Segmentation, whose results it customizes with (the Fit's sections,
+so its Tolerance or Spacing shape the last; the Segmentation's planes); changing an
+allowance override, the StandardLast (its ShoeType or LastName), the Fit, the
+Segmentation or the foot marks it for recompute, which runs the core Customize stage
+again.  Its Shape is the custom sections after 4.1 scaling and 4.2 local
 modification (periodic Part.BSplineCurve rings, canonical frame, placed onto the scan);
 the LastSolid lofts them.  The report (measurements, targets, clearance, timings) is JSON
 text and the clearance grid is lists: plain data that FreeCAD saves.
@@ -107,19 +109,46 @@ class CustomLastFeature(FeatureProxy):
         apply_result(obj, res)
 
 
+def linked_results(obj, foot, scan):
+    """(ScanFit or None, Segmentation or None) of the linked Fit and Segmentation objects:
+    customize() then works on their sections and planes (their Tolerance, Spacing,
+    Degree... shape the last) instead of fitting the foot again.  Unlinked (files of the
+    first version, the CLI's documents): None, and customize() fits the foot itself with
+    the CLI's defaults."""
+    from LastWorkbench.document.fit_feature import fit_result
+    from LastWorkbench.document.segment_feature import segmentation_result
+    fit = seg = None
+    for link, what in ((obj.Fit, "Fit"), (obj.Segmentation, "Segmentation")):
+        if link is not None and link.Source is not None and link.Source is not foot:
+            raise LastWBError(obj.Label, f"its {what} {link.Label} is of {link.Source.Label}, "
+                                         f"not of the foot {foot.Label}")
+    if obj.Fit is not None:
+        fit = fit_result(obj.Fit, scan.source)
+    if obj.Segmentation is not None:
+        seg = segmentation_result(obj.Segmentation, scan)
+    if fit is not None and seg is not None and seg.frame_matrix is not None and \
+            not np.allclose(fit.frame_matrix, seg.frame_matrix, atol=1e-6):
+        raise LastWBError(obj.Label, f"{obj.Fit.Label} and {obj.Segmentation.Label} put the foot in "
+                                     f"different frames (the Fit's Units is {obj.Fit.Units})")
+    return fit, seg
+
+
 def run_customize(obj, progress=None):
-    """core.customize for the object's inputs, with FreeCAD's progress bar (and cancel)."""
+    """core.customize for the object's inputs (the linked Fit's sections and the
+    Segmentation's planes), with FreeCAD's progress bar (and cancel)."""
     from LastWorkbench.core.customize import customize
     proxy = obj.Proxy
     foot, shoe, last, db = proxy.inputs(obj)
     overrides = proxy.overrides(obj)
+    scan = scan_from_object(foot)
+    fit, seg = linked_results(obj, foot, scan)
     with Progress("Customize", f"Customizing the last for {foot.Label}", CUSTOMIZE_STAGES) as bar:
         def step(done, total, name):
             bar.step(done, total, name)
             if progress is not None:
                 progress(done, total, name)
-        return customize(scan_from_object(foot), shoe, last=last, last_db=db,
-                         overrides=overrides or None, progress=step)
+        return customize(scan, shoe, last=last, last_db=db, overrides=overrides or None,
+                         progress=step, fit=fit, segmentation=seg)
 
 
 def apply_result(obj, res):

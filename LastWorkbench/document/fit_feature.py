@@ -86,6 +86,36 @@ def apply_result(obj, result):
     obj.Placement = source_placement.multiply(to_scan)
 
 
+def fit_result(obj, source=None):
+    """The core ScanFit a Fit object holds, rebuilt from its properties (the proxy keeps
+    no state): its sections (the Shape's periodic B-splines, exactly as fitted), the
+    scan-to-canonical frame, the common axis and the shape points about it, computed as
+    core.scanfit.fit_scan does.  What customize() needs of a fit; `source` names the
+    scan in reports.  The per-section noise, rms and stop reason are not kept (None)."""
+    from LastWorkbench.core import polar
+    from LastWorkbench.core.scanfit import ScanFit, SectionFit
+    from LastWorkbench.document.feature_base import periodic_curves
+    zs = [float(z) for z in obj.SectionZ]
+    curves = periodic_curves(obj)
+    if not zs or len(curves) != len(zs):
+        raise LastWBError(obj.Label, f"holds {len(curves)} sections for {len(zs)} section z: "
+                                     "recompute the Fit")
+    if len(obj.AxisX) != len(zs) or len(obj.AxisY) != len(zs):
+        raise LastWBError(obj.Label, "has no common axis (a file of an older version): recompute the Fit")
+    axis = {"z": np.array(zs), "x": np.array(obj.AxisX, float), "y": np.array(obj.AxisY, float)}
+    n_pts, devs = list(obj.PointCounts), list(obj.Deviations)
+    sections = []
+    for i, (z, curve) in enumerate(zip(zs, curves)):
+        f = SectionFit(z, curve, int(n_pts[i]) if i < len(n_pts) else 0,
+                       float(devs[i]) if i < len(devs) else float("nan"), None, None, None, 0, "fit")
+        f.shape_points, _, f.radii = polar.shape_points(curve, polar.axis_point(axis, z))
+        sections.append(f)
+    matrix = np.array(obj.ScanToCanonical.A, float).reshape(4, 4)
+    label = source or (f"{obj.Document.Name}/{obj.Source.Label}" if obj.Source is not None else obj.Label)
+    return ScanFit(label, sections, matrix, obj.Units, axis, float(obj.Tolerance.Value),
+                   float(obj.Spacing.Value), int(obj.Degree), list(obj.Notes))
+
+
 def make_fit(doc, source, name="Fit", **params):
     """Add a Fit object for `source`; params set Tolerance, Spacing, Degree, Units..."""
     return make_feature(doc, FitFeature, name, {"Source": source}, params,

@@ -88,17 +88,41 @@ def solid_from_sections(curves, where="last", ends=None):
     return solid_from_net(skin_sections(curves, ends), where)
 
 
+def base_grid(base):
+    """A CustomLast's own shape points (ClearancePoints, sections x angles, canonical
+    frame): the grid Customize measured, smoothed in V (4.3) and skinned, or None."""
+    n_around = int(getattr(base, "ClearanceAngles", 0) or 0)
+    pts = getattr(base, "ClearancePoints", None)
+    if n_around < 8 or not pts or len(pts) % n_around:
+        return None
+    grid = np.array([(p.x, p.y, p.z) for p in pts], float).reshape(-1, n_around, 3)
+    return grid if len(grid) >= 4 and np.isfinite(grid).all() else None
+
+
+def skin_grid(grid, ends=None):
+    """4.3's control net of a grid of shape points, as Customize skins it (core's skin
+    with its V-tolerance fallbacks): the solid `lastwb customize` writes."""
+    from LastWorkbench.core.customize import skin_grid as core_skin_grid
+    return core_skin_grid(grid, ends)
+
+
 class LastSolidFeature(FeatureProxy):
     """Proxy of a LastSolid object (module/class names are stored in files: keep them).
 
-    The capped loft of a last's sections: the solid Loft makes, ExportStep writes and the
-    toolpath mills.  Base is a CustomLast (or a StandardLast, or a Fit)."""
+    The skinned last: the solid Loft makes, ExportStep writes and the toolpath mills.
+    Base is a CustomLast: the surface is skinned from its shape points (ClearancePoints,
+    the grid Customize measured and skinned, 4.3) and closes on its HeelPoint and ToeTip.
+    A StandardLast or a Fit as Base has no such points: its ends get flat caps (EndCaps
+    says which)."""
 
     PROPERTIES = (
         prop("App::PropertyLink", "Base", "Last solid", "The last whose sections are lofted (a CustomLast)"),
         result("App::PropertyFloat", "Volume", "Volume of the solid (mm3)"),
         result("App::PropertyFloat", "MaxVDeviation", "Largest distance of a shape point from its V curve (mm)"),
         result("App::PropertyInteger", "SectionCount", "Sections lofted"),
+        result("App::PropertyString", "EndCaps",
+               "How the ends are closed: on the base's HeelPoint and ToeTip (a CustomLast), "
+               "else by flat caps"),
     )
 
     def execute(self, obj):
@@ -109,8 +133,11 @@ class LastSolidFeature(FeatureProxy):
         heel, toe = getattr(obj.Base, "HeelPoint", None), getattr(obj.Base, "ToeTip", None)
         if heel is not None and toe is not None and (heel - toe).Length > 1.0:
             ends = (np.array([heel.x, heel.y, heel.z]), np.array([toe.x, toe.y, toe.z]))
+        grid = base_grid(obj.Base) if ends is not None else None
         try:
-            net = skin_sections(curves, ends)
+            # a CustomLast: the grid Customize skinned (its rings, smoothed in V by 4.3),
+            # so the solid is the CLI's last.step; other bases: their rings
+            net = skin_grid(grid, ends) if grid is not None else skin_sections(curves, ends)
             solid = solid_from_net(net, where=obj.Label)
         except LastWBError as exc:
             FreeCAD.Console.PrintError(f"Loft: {exc}\n")
@@ -120,6 +147,8 @@ class LastSolidFeature(FeatureProxy):
         obj.Volume = float(solid.Volume)
         obj.MaxVDeviation = float(net.max_v_deviation)
         obj.SectionCount = len(curves)
+        obj.EndCaps = ("closed at the heel point and the toe tip" if ends is not None else
+                       f"flat caps ({obj.Base.Label} has no HeelPoint/ToeTip)")
 
 
 def make_last_solid(doc, base, name="LastSolid", **params):

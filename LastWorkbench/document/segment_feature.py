@@ -32,17 +32,46 @@ class SegmentationFeature(FeatureProxy):
         result("App::PropertyStringList", "Notes", "What was assumed"),
     )
 
+    segmentation = None    # the last core Segmentation (with its mesh): not saved
+
     def execute(self, obj):
         if obj.Source is None:
             raise ValueError(f"{obj.Label}: no Source scan is set")
         scan = scan_from_object(obj.Source)
-        toe = obj.ToeAllowance.Value or None
+        self.segmentation = None
         try:
-            seg = segment_scan(scan, toe_allowance=toe)
+            seg = segment_scan(scan, toe_allowance=obj.ToeAllowance.Value or None)
         except LastWBError as exc:
             FreeCAD.Console.PrintError(f"Segment: {exc}\n")
             raise
         apply_segmentation(obj, seg)
+        self.segmentation = seg
+
+
+def segmentation_result(obj, scan=None):
+    """The core Segmentation of a Segmentation object, for customize(): the one its last
+    recompute found when the session still has it, else found again from its Source
+    with its own parameters (the object keeps planes, not the canonical mesh the
+    measurements need), and checked against the planes it shows."""
+    seg = getattr(obj.Proxy, "segmentation", None)
+    if seg is None or not _same_planes(obj, seg):
+        if obj.Source is None:
+            raise LastWBError(obj.Label, "no Source scan is set")
+        try:
+            seg = segment_scan(scan if scan is not None else scan_from_object(obj.Source),
+                               toe_allowance=obj.ToeAllowance.Value or None)
+        except LastWBError as exc:
+            FreeCAD.Console.PrintError(f"Segment: {exc}\n")
+            raise
+        if obj.PlaneNames and not _same_planes(obj, seg):
+            raise LastWBError(obj.Label, "its planes differ from the scan's now: recompute it")
+    return seg
+
+
+def _same_planes(obj, seg):
+    names = [n for n in PLANE_ORDER if n in seg.planes]
+    return list(obj.PlaneNames) == names and \
+        np.allclose(list(obj.PlaneZ), [seg.z(n) for n in names], atol=1e-6)
 
 
 def plane_faces(seg, margin=8.0):

@@ -4,7 +4,15 @@ as Path.Command objects that the Path/CAM workbench shows and edits.
 FreeCAD's own CAM has no G93 and cannot simulate a rotary axis; this object is built
 from our program (rotary moves as A words, inverse-time feeds as G93 blocks), so the
 commands in the document are exactly the lines in the .ngc file.  The module is `Path`
-in 0.20 and in 1.x (where the workbench is called CAM).
+in 0.20 and in 1.x (where the workbench is called CAM, and `Path` is a package over
+the C++ `PathApp`).
+
+Where the Path is drawn: FreeCAD draws a move with an A word as the tool position
+turned back by -A about the X axis through Path.Center (PathSegmentWalker), i.e. the
+cutter's track on the part as it stands at A = 0 in the machine.  The object's
+Placement (machine_placement) takes that frame onto the last in the document (the
+inverse of the part-to-machine transform of the plan), so the Path lies on the
+LastSolid; the words, and the .ngc written from GCode, stay in the machine frame.
 
 API for the GUI (task panel) and scripts:
     obj = make_toolpath(doc, last_obj, ToolDiameter=6, Scallop=0.02, Post="linuxcnc",
@@ -20,12 +28,63 @@ from LastWorkbench.document.feature_base import FeatureProxy, prop, result
 
 
 def path_module():
-    """`Path` (0.20 .. 1.x).  Raises a one-line error when FreeCAD has no Path module."""
-    try:
-        import Path
-    except ImportError as exc:        # pragma: no cover - every FreeCAD build ships it
-        raise LastWBError("FreeCAD", f"the Path (CAM) module is missing ({exc})")
-    return Path
+    """The module with Path.Path and Path.Command: `Path` on 0.20 (the C++ module) and on
+    1.x (the CAM package, `from PathApp import *`); `PathApp` itself when the package
+    is there without its C++ names (a 1.x build whose CAM package failed half-way).
+    Raises a one-line error when FreeCAD has neither."""
+    import importlib
+    problems = []
+    for name in ("Path", "PathApp"):
+        try:
+            module = importlib.import_module(name)
+        except ImportError as exc:
+            problems.append(f"{name}: {exc}")
+            continue
+        if hasattr(module, "Command") and hasattr(module, "Path"):
+            return module
+        problems.append(f"{name} has no Path.Command")
+    raise LastWBError("FreeCAD", "the Path (CAM) module is missing (" + "; ".join(problems) + ")")
+
+
+def cam_workbench():
+    """FreeCAD's name of the workbench that edits Path objects: CAMWorkbench from 1.0 on,
+    PathWorkbench before (the Python module stayed `Path`)."""
+    from LastWorkbench.freecad_env import freecad_version
+    return "CAMWorkbench" if freecad_version() >= (1, 0) else "PathWorkbench"
+
+
+def machine_placement(frame, machine):
+    """The Placement taking the Path as FreeCAD draws it (machine words, turned back by
+    -A about X: the part frame at A = 0) onto the last in the frame it was planned in
+    (its own: the Toolpath multiplies the last's Placement in front), or None when no
+    rigid placement does (the machine file's axes are not X axial, Z radial, A about X,
+    or its A turns against FreeCAD's right-hand rule about its axial direction, which
+    would draw a mirror image).
+
+    part = R (p - origin) (strategy.part_frame); the tip at part angle a, axial z and
+    radius tip is (tip sin a, tip cos a, z) in the part frame (droptool's u(a)), and
+    the machine words are X = sx z + ox, Z = sr tip + oz, A = sa a, drawn at
+    (X, sr tip sin A, sr tip cos A) about the centre (ox, 0, oz)."""
+    import numpy as np
+    ax = machine["axes"]
+    if (ax["axial"]["letter"], ax["radial"]["letter"], ax["rotary"]["letter"]) != ("X", "Z", "A"):
+        return None
+    sx, sr, sa = (float(np.sign(ax[k].get("sign", 1)) or 1.0) for k in ("axial", "radial", "rotary"))
+    centre = np.array([float(ax["axial"].get("offset", 0.0)), 0.0, float(ax["radial"].get("offset", 0.0))])
+    to_part = np.array([[0.0, sa * sr, 0.0], [0.0, 0.0, sr], [sx, 0.0, 0.0]])
+    rot = np.asarray(frame["rotation"], float).T @ to_part
+    if np.linalg.det(rot) < 0:
+        return None
+    move = np.asarray(frame["origin"], float) - rot @ centre
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = rot, move
+    return FreeCAD.Placement(FreeCAD.Matrix(*m.ravel().tolist()))
+
+
+def rotation_centre(machine):
+    """The A axis in machine words (Path.Center, about which FreeCAD turns A moves)."""
+    ax = machine["axes"]
+    return FreeCAD.Vector(0.0, 0.0, float(ax["radial"].get("offset", 0.0)))
 
 
 def read_shape(path):
@@ -59,11 +118,26 @@ def last_shape(obj):
     return shape
 
 
-def path_from_gcode(text):
-    """A Path.Path holding every block of the program (comments included)."""
+def last_local(obj):
+    """(the last's solid in its own frame, its placement in the document).
+
+    The plan works in the last's own frame (a LastSolid: heel to toe along +Z, the frame
+    `lastwb customize` writes last.step in), whatever pose the foot scan put it in; the
+    Path's Placement then carries the program back onto the last in the document."""
+    shape = last_shape(obj)
+    local = shape.copy()
+    local.Placement = FreeCAD.Placement()
+    return local, shape.Placement
+
+
+def path_from_gcode(text, centre=None):
+    """A Path.Path holding every block of the program (comments included); `centre` is
+    the point FreeCAD turns A moves about (the A axis in machine words)."""
     Path = path_module()
     p = Path.Path()
     p.setFromGCode(text)
+    if centre is not None:
+        p.Center = centre
     return p
 
 
@@ -108,23 +182,42 @@ class ToolpathProxy(FeatureProxy):
         result("App::PropertyFloat", "MaxScallop", "from the stock simulation, mm"),
         result("App::PropertyFloat", "CycleTime", "seconds"),
         result("App::PropertyString", "GCode", "the program as written by the post"),
+        result("App::PropertyString", "PathFrame",
+               "where the Path is drawn: on the part (Placement = machine to document), or in "
+               "the machine frame"),
     )
 
     result = None          # the last report: not saved (a reopened object has None until recomputed)
+
+    def setup_properties(self, obj):
+        super().setup_properties(obj)
+        obj.setEditorMode("Placement", 1)      # set by execute from the plan's part frame
 
     def execute(self, obj):
         if obj.Last is None:
             return
         from LastWorkbench.core.toolpath.post import cycle_time_s, load_machine
-        tp, text, report = compute(last_shape(obj.Last), float(obj.ToolDiameter), float(obj.Scallop),
+        local, placed = last_local(obj.Last)
+        tp, text, report = compute(local, float(obj.ToolDiameter), float(obj.Scallop),
                                    obj.Post, float(obj.MeshTolerance), bool(obj.Roughing),
                                    simulate=bool(obj.Simulate))
-        obj.Path = path_from_gcode(text)
+        machine = load_machine(obj.Post)
+        obj.Path = path_from_gcode(text, rotation_centre(machine))
         obj.GCode = text
+        place = machine_placement(tp.frame, machine)
+        if place is None:
+            obj.Placement = placed
+            obj.PathFrame = "machine"
+            FreeCAD.Console.PrintWarning(
+                f"{obj.Label}: the axes of {machine['name']} are not X axial, Z radial, A about X "
+                "turning right-handed: the Path is drawn in the machine frame, off the last\n")
+        else:
+            obj.Placement = placed.multiply(place)
+            obj.PathFrame = "part"
         obj.CutterLocations = tp.n_cutter_locations
         obj.StepoverMin = float(tp.stepover["min"])
         obj.StepoverMax = float(tp.stepover["max"])
-        obj.CycleTime = float(report.get("cycle_time_s", cycle_time_s(tp, load_machine(obj.Post))))
+        obj.CycleTime = float(report.get("cycle_time_s", cycle_time_s(tp, machine)))
         if "max_gouge_mm" in report:
             obj.MaxGouge = report["max_gouge_mm"]
             obj.MaxScallop = report["max_scallop_mm"]

@@ -8,7 +8,7 @@ import os
 
 import FreeCAD
 import FreeCADGui
-from PySide import QtGui
+from LastWorkbench.gui.qt import QtGui
 
 from LastWorkbench.core.errors import LastWBError
 from LastWorkbench.gui.commands import (PREFS, _check_recomputed, _segment, _view_fit, foot_of, icon,
@@ -314,7 +314,8 @@ class ToolpathCommand:
     def GetResources(self):
         tip = ("Rough and finish the last on a rotary (4-axis) last mill: the ball-end cutter "
                "follows the last around its axis at the stepover that keeps the scallop "
-               "height within tolerance.")
+               "height within tolerance.  The Path object lies on the last in the 3D view "
+               "(the Path/CAM workbench shows and edits it); its G-code is the machine's.")
         if toolpath_api() is None:
             tip += " Not available yet: the toolpath module (document/toolpath_feature.py) " \
                    "is not installed."
@@ -333,7 +334,10 @@ class ToolpathCommand:
         except LastWBError as exc:
             report_error(exc, "Toolpath")
             return
-        FreeCAD.Console.PrintMessage(f"Last: {path.Label}: toolpath made\n")
+        from LastWorkbench.document.toolpath_feature import cam_workbench
+        bench = "CAM" if cam_workbench() == "CAMWorkbench" else "Path"
+        FreeCAD.Console.PrintMessage(f"Last: {path.Label}: toolpath made, drawn on {solid.Label} "
+                                     f"(edit it in the {bench} workbench)\n")
 
 
 class ClearanceCommand:

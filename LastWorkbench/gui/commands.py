@@ -10,7 +10,7 @@ import os
 
 import FreeCAD
 import FreeCADGui
-from PySide import QtGui
+from LastWorkbench.gui.qt import QtGui
 
 from LastWorkbench import ICONS
 from LastWorkbench.core.errors import LastWBError

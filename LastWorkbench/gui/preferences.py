@@ -9,7 +9,7 @@ import glob
 import os
 
 import FreeCAD
-from PySide import QtGui
+from LastWorkbench.gui.qt import QtGui
 
 from LastWorkbench import RESOURCES
 from LastWorkbench.gui.commands import PREFS

@@ -5,7 +5,7 @@ bar) stops it between stages, leaving the document as it was.
 The work is command_pipeline.run_customize, which tests call without this panel.
 """
 import FreeCAD
-from PySide import QtCore, QtGui
+from LastWorkbench.gui.qt import QtCore, QtGui
 
 from LastWorkbench.core.errors import LastWBError
 from LastWorkbench.gui.commands import PREFS, icon, report_error

@@ -5,7 +5,7 @@ done by commands.run_fit / commands.refit, which tests call without this panel.
 """
 import FreeCAD
 import FreeCADGui
-from PySide import QtCore, QtGui
+from LastWorkbench.gui.qt import QtCore, QtGui
 
 from LastWorkbench.core.errors import LastWBError
 from LastWorkbench.document.fit_feature import PARAMETRIZATIONS, UNITS

@@ -3,7 +3,7 @@ OK scans with a progress bar, Cancel stops the scan (the document keeps no parti
 import os
 
 import FreeCAD
-from PySide import QtCore, QtGui
+from LastWorkbench.gui.qt import QtCore, QtGui
 
 from LastWorkbench import RESOURCES
 from LastWorkbench.core.errors import LastWBError

@@ -6,9 +6,10 @@ would leave the process running); the tests assert on that JSON, on FreeCAD's ou
 and on the screenshots, which stay in tests/artifacts/ for a human to look at (with the
 saved FCStd and FreeCAD's console output).  LASTWB_GUI_SAMPLE=path runs them on another scan.
 
-The reopen test needs the workbench installed (the checkout linked into FreeCAD's user
-Mod folder, `make install-mod`): Debian's FreeCAD refuses to restore proxies from
-modules outside installed addons.
+The reopen test needs the workbench installed: Debian's FreeCAD refuses to restore
+proxies from modules outside installed addons.  Each session gets a user data folder of
+its own (FREECAD_USER_DATA) whose Mod links this checkout, so the GUI runs the code
+under test whatever ~/.local/share/FreeCAD/Mod/LastWorkbench points at.
 """
 import json
 import os
@@ -72,6 +73,11 @@ def frame(view, zoom=1.25):
 
 def finish():
     result["report_view"] = report_view_text()
+    try:
+        import LastWorkbench
+        result["package"] = os.path.realpath(LastWorkbench.__file__)
+    except Exception:
+        result["package"] = None
     result["timings_s"]["macro"] = round(time.time() - T0, 2)
     tmp = CONFIG["json"] + ".tmp"
     with open(tmp, "w") as f:
@@ -291,7 +297,8 @@ def run_macro(template, name, config, tmp_dir):
     macro = os.path.join(tmp_dir, name + ".FCMacro")
     with open(macro, "w") as f:
         f.write(template % {"config": json.dumps(config)})
-    env = dict(os.environ, QTWEBENGINE_CHROMIUM_FLAGS="--no-sandbox")
+    env = dict(os.environ, QTWEBENGINE_CHROMIUM_FLAGS="--no-sandbox",
+               FREECAD_USER_DATA=user_data(tmp_dir))
     cmd = [XVFB_RUN, "-a", "-s", "-screen 0 1280x1024x24", FREECAD, macro]
     t0 = time.time()
     for attempt in (1, 2):
@@ -306,7 +313,24 @@ def run_macro(template, name, config, tmp_dir):
         result = json.load(f)
     with open(os.path.join(ARTIFACTS, name + ".log"), "w") as f:
         f.write(output + "\n--- report view ---\n" + str(result.get("report_view")))
+    package = result.get("package") or ""
+    assert package.startswith(os.path.realpath(ROOT) + os.sep), \
+        f"{name}: FreeCAD ran the workbench from {package}, not from this checkout"
     return result, output, seconds
+
+
+def user_data(tmp_dir):
+    """A user data folder of the session's own (FREECAD_USER_DATA, 0.20 and 1.x; never
+    versioned) whose Mod/LastWorkbench links this checkout: the GUI loads the code under
+    test, whatever the shared ~/.local/share/FreeCAD/Mod link points at, and reopened
+    files may restore its proxies (an installed addon)."""
+    data = os.path.join(tmp_dir, "userdata")
+    mod = os.path.join(data, "Mod")
+    os.makedirs(mod, exist_ok=True)
+    link = os.path.join(mod, "LastWorkbench")
+    if not os.path.islink(link):
+        os.symlink(os.path.realpath(ROOT), link)
+    return data
 
 
 def _run_killing_group(cmd, env, cwd, name):

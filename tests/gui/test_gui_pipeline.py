@@ -312,10 +312,10 @@ try:
         result["step"] = {"valid": again.isValid(), "volume": again.Volume, "solids": len(again.Solids),
                           "zlength": again.BoundBox.ZLength}
     if result["toolpath_installed"]:
-        # a coarse toolpath (seconds, not a minute): 12 mm cutter, 1 mm scallop, no roughing
+        # a coarse toolpath (seconds, not a minute): 12 mm cutter, 2 mm scallop, no roughing
         p = FreeCAD.ParamGet(commands.PREFS)
-        p.SetFloat("ToolDiameter", 12.0); p.SetFloat("ToolpathScallop", 1.0)
-        p.SetFloat("ToolpathMeshTolerance", 0.5); p.SetString("ToolpathRoughing", "no")
+        p.SetFloat("ToolDiameter", 12.0); p.SetFloat("ToolpathScallop", 2.0)
+        p.SetFloat("ToolpathMeshTolerance", 1.0); p.SetString("ToolpathRoughing", "no")
         try:
             FreeCADGui.runCommand("Last_Toolpath")
             pump()
@@ -326,9 +326,36 @@ try:
         paths = [o for o in doc.Objects if o.isDerivedFrom("Path::Feature")]
         result["toolpaths"] = [o.Name for o in paths]
         if paths:
-            result["toolpath_lines"] = len(paths[-1].Path.Commands)
-            result["toolpath_last"] = paths[-1].Last.Name if paths[-1].Last is not None else None
+            tp = paths[-1]
+            result["toolpath_lines"] = len(tp.Path.Commands)
+            result["toolpath_last"] = tp.Last.Name if tp.Last is not None else None
+            result["toolpath_frame"] = tp.PathFrame
+            # the Path on the last: the solid and the path alone in the picture
+            shown = [o for o in doc.Objects if o.ViewObject is not None and o.ViewObject.Visibility]
+            for o in shown:
+                o.ViewObject.Visibility = o is tp or o is tp.Last
+            tp.ViewObject.Visibility = tp.Last.ViewObject.Visibility = True
+            pump()
+            for name, o in (("toolpath_vbox", tp), ("last_vbox", tp.Last)):
+                vo = o.ViewObject
+                if hasattr(vo, "getBoundingBox"):      # the 3D view's box, Placement applied
+                    bb = vo.getBoundingBox()
+                    result[name] = [bb.XMin, bb.YMin, bb.ZMin, bb.XMax, bb.YMax, bb.ZMax]
+            result["toolpath_bbox_local"] = [tp.Path.BoundBox.XMin, tp.Path.BoundBox.YMin,
+                                             tp.Path.BoundBox.ZMin, tp.Path.BoundBox.XMax,
+                                             tp.Path.BoundBox.YMax, tp.Path.BoundBox.ZMax]
+            result["toolpath_placement"] = list(tp.Placement.toMatrix().A)
+            result["last_bbox"] = [tp.Last.Shape.BoundBox.XMin, tp.Last.Shape.BoundBox.YMin,
+                                   tp.Last.Shape.BoundBox.ZMin, tp.Last.Shape.BoundBox.XMax,
+                                   tp.Last.Shape.BoundBox.YMax, tp.Last.Shape.BoundBox.ZMax]
             shot(view, "toolpath")
+            tp.ViewObject.Visibility = False
+            pump()
+            # the same camera without the path: what differs is the path
+            view.saveImage(art("toolpath_last_alone.png"), 800, 600, "White")
+            for o in shown:
+                o.ViewObject.Visibility = True
+            tp.ViewObject.Visibility = False           # the next pictures are of the last
     t = lap("loft+step+toolpath", t)
 
     # Measure: foot, allowance, target, standard and custom last side by side
@@ -404,8 +431,8 @@ try:
     doc.recompute()
     result["touched_after_recompute"] = [o.Name for o in doc.Objects if "Touched" in o.State]
     view = FreeCADGui.getDocument(doc.Name).ActiveView
-    # the picture is of the reopened map alone (the Path, drawn in the machine's frame,
-    # would stand in front of it: issue 7)
+    # the picture is of the reopened map alone (the Path lies on the last: it would
+    # cover the colours)
     for o in doc.Objects:
         if o.ViewObject is not None and maps and o is not maps[-1]:
             o.ViewObject.Visibility = False
@@ -533,6 +560,8 @@ def test_gui_loft_step_measure(gui_pipeline):
     if result["toolpath_installed"]:
         assert result["toolpaths"] and result["toolpath_lines"] > 100
         assert result["toolpath_last"] == "LastSolid"
+        assert result["toolpath_frame"] == "part"
+        path_on_the_last(result)
     counts, middle, _ = colours(os.path.join(ARTIFACTS, "gui_pipeline_loft.png"))
     assert middle["beech"] > 20000, f"the beech-coloured last is not in the middle: {middle}"
     header = result["sheet_header"]
@@ -543,6 +572,41 @@ def test_gui_loft_step_measure(gui_pipeline):
     assert target == pytest.approx(foot + allowance, abs=0.15)
     assert dev == pytest.approx(custom - target, abs=0.15)
     assert abs(dev) < 1.5 and 200 < std < 320
+
+
+def path_on_the_last(result):
+    """The Path is drawn on the last in the 3D view: in the screenshot the path's pixels
+    (what differs from the same view without it) lie on the last's pixels, and cover much
+    of it; the view providers' boxes (Placement applied) agree."""
+    import cv2
+    import numpy as np
+    with_path = cv2.imread(os.path.join(ARTIFACTS, "gui_pipeline_toolpath.png")).astype(int)
+    alone = cv2.imread(os.path.join(ARTIFACTS, "gui_pipeline_toolpath_last_alone.png")).astype(int)
+    last = alone.min(axis=2) < 235                              # the solid on white
+    path = np.abs(with_path - alone).max(axis=2) > 60
+    assert last.sum() > 20000 and path.sum() > 5000, (int(last.sum()), int(path.sum()))
+    near = cv2.dilate(last.astype(np.uint8), np.ones((31, 31), np.uint8)) > 0   # 15 px around
+    off = float((path & ~near).sum()) / path.sum()
+    covered = float((path & last).sum()) / last.sum()
+    ys, xs = np.nonzero(last)
+    py, px = np.nonzero(path)
+    print(f"\nscreenshot: {path.sum()} path pixels, {100 * off:.1f} % of them off the last (beyond "
+          f"15 px), {100 * covered:.0f} % of the last's pixels covered; last x {xs.min()}-{xs.max()} "
+          f"y {ys.min()}-{ys.max()}, path x {px.min()}-{px.max()} y {py.min()}-{py.max()}")
+    assert off < 0.05, f"{100 * off:.1f} % of the path is drawn off the last"
+    assert covered > 0.06, f"the path's lines cover {100 * covered:.0f} % of the last"
+    # from heel to toe and from top to bottom of the last, not one part of it
+    span = max(xs.max() - xs.min(), ys.max() - ys.min())
+    assert px.min() <= xs.min() + 0.05 * span and px.max() >= xs.max() - 0.05 * span
+    assert py.min() <= ys.min() + 0.05 * span and py.max() >= ys.max() - 0.05 * span
+    if "toolpath_vbox" in result and "last_vbox" in result:
+        # (0.20's box of a placed Path is its local box's corners placed: loose where the
+        # placement turns it, so this only says "around the last, not elsewhere"; the
+        # exact boxes are checked in tests/document)
+        tb, lb = np.array(result["toolpath_vbox"]), np.array(result["last_vbox"])
+        out = np.r_[lb[:3] - tb[:3], tb[3:] - lb[3:]]
+        print(f"3D view boxes: the path's out of the last's by {np.round(out, 2).tolist()} mm")
+        assert np.all(out > -1.0) and np.all(out < 0.25 * np.linalg.norm(lb[3:] - lb[:3])), out
 
 
 def test_gui_clearance_map_and_legend(gui_pipeline):
