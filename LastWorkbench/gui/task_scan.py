@@ -14,6 +14,29 @@ from LastWorkbench.gui.qt import buttons, enum
 SAMPLE = os.path.join(RESOURCES, "samples", "foot_right.stl")
 
 
+def scanner_cfg(path):
+    """The scanner config at path, or None when it cannot be read."""
+    from LastWorkbench.gui.command_scan import scanner_config
+    try:
+        return scanner_config(path)
+    except (LastWBError, OSError, KeyError, TypeError, ValueError):
+        return None
+
+
+def camera_hint(cfg):
+    """(placeholder, tooltip) of the Cameras field: the config's cameras (8 in the default,
+    two per unit)."""
+    if cfg is None:
+        return ("from the scanner config",
+                "Cameras, comma separated in the scanner config's order: OpenCV indices or "
+                "stream URLs; empty takes the config's")
+    from LastWorkbench.core.scanning.config import camera_summary
+    srcs = ",".join(str(c["source"]) for c in cfg["cameras"])
+    return (f"from the scanner config: {srcs}",
+            f"The scanner's {camera_summary(cfg)}. Comma separated, one per camera in that "
+            f"order (unit 0 first): OpenCV indices or stream URLs; empty takes the config's")
+
+
 def serial_ports():
     """The serial ports pyserial sees (the scanner's turntable/laser controller)."""
     try:
@@ -48,10 +71,9 @@ class TaskScan:
         layout.addRow("Port:", self.port)
 
         self.cameras = QtGui.QLineEdit(params.GetString("ScannerCameras", ""))
-        self.cameras.setPlaceholderText("from the scanner config")
-        self.cameras.setToolTip("Camera of each unit, comma separated: OpenCV indices (0, 1, 2, 3) "
-                                "or stream URLs; empty takes the config's")
         layout.addRow("Cameras:", self.cameras)
+        self.config.editingFinished.connect(self._camera_hint)
+        self._camera_hint()
 
         self.calibration = QtGui.QLineEdit(params.GetString("ScannerCalibration", ""))
         self.calibration.setPlaceholderText("lastwb calibrate writes it")
@@ -92,6 +114,25 @@ class TaskScan:
         layout.addRow(self.status)
         self.simulate.toggled.connect(self._mode)
         self._mode()
+
+    def _camera_hint(self, *args):
+        """The Cameras field follows the config's cameras (their count and order)."""
+        self.scanner = scanner_cfg(self.config.text())
+        hint, tip = camera_hint(self.scanner)
+        self.cameras.setPlaceholderText(hint)
+        self.cameras.setToolTip(tip)
+
+    def camera_problem(self):
+        """Why the cameras typed do not fit the config (None when they do, or none typed)."""
+        v = self.values()
+        if v["cameras"] is None or self.scanner is None:
+            return None
+        from LastWorkbench.core.scanning.config import check_camera_sources
+        try:
+            check_camera_sources(self.scanner, v["cameras"], "Cameras")
+        except LastWBError as exc:
+            return str(exc)
+        return None
 
     def _mode(self, *args):
         sim = self.simulate.isChecked()
@@ -142,6 +183,12 @@ class TaskScan:
 
     def accept(self):
         if self.running:
+            return False
+        self._camera_hint()
+        problem = self.camera_problem()
+        if problem:
+            report_error(problem, "Scan")
+            self.status.setText(problem)
             return False
         v = self.values()
         params = FreeCAD.ParamGet(PREFS)

@@ -3,6 +3,11 @@ its cameras' frames, its laser off), stripe, triangulate, and collect one cross-
 step; at the end, drop what the sheets' tails lit past the heel and toe tips and judge each
 section closed or open (Section.closed, kept per point in the PLY).
 
+A section takes each unit's curve from the stage step that puts the unit's calibrated
+sheet nearest the other units' (ScanSession.unit_shifts): the sheets of a built scanner
+are millimetres apart along the foot, and where the foot's outline changes fast along it
+(the heel cap) curves cut at one stage step by sheets 3 mm apart do not make one section.
+
 run_scan() is the one entry point shared by the CLI and the FreeCAD Scan command.  A
 failure (no reply, garbled reply, alarm, lost port, a camera without a frame) or a cancel
 ends the scan with the lasers off and the stage stopped; the sections scanned so far are
@@ -19,9 +24,10 @@ import numpy as np
 from ..core.blas import small_problems
 from ..core.errors import InputError, LastWBError
 from ..core.scanning import calibration as calib_mod
-from ..core.scanning.config import load_config, stage_positions
+from ..core.scanning.config import check_camera_sources, load_config, stage_positions
 from ..core.scanning.stripe import StripeParams, extract, laser_difference
-from ..core.scanning.triangulation import Section, clean_section, section_closure, unit_points
+from ..core.scanning.triangulation import (Section, clean_section, section_closure, sheet_positions,
+                                          sheet_shifts, unit_points)
 from .cameras import CameraError, OpenCVCamera, SimulatedCamera, capture_unit
 from .driver import GrblStage, ScannerError
 
@@ -99,22 +105,48 @@ class ScanSession:
         if want != have:
             raise InputError("calibration", f"cameras belong to units {have}; the scanner config "
                                             f"has {want}")
+        self.shifts = self.unit_shifts()
+
+    def unit_shifts(self):
+        """Per unit, the stage steps (integer) to take its sheet's curve from for a section
+        (sheet_shifts): each unit's sheet as the calibration has it (the mean of its
+        cameras'), where it crosses the stage axis through the middle of the ring.  All 0
+        when processing.align_sheets is false."""
+        n = len(self.cfg["units"])
+        if not self.cfg.get("processing", {}).get("align_sheets", True):
+            return np.zeros(n, int)
+        ay, az = np.asarray(self.cfg["layout"]["axis_point_mm"], float)[1:]
+        at = sheet_positions(self.cal.cameras, self.cal.axis, [0.0, ay, az])
+        units = np.array([int(c.unit) for c in self.cal.cameras])
+        pos = np.array([at[units == j].mean() for j in range(n)])
+        return sheet_shifts(pos, float(self.cfg["stage"]["spacing_mm"]))[0]
+
+    def camera_points(self, k, on, off, at_mm):
+        """Camera k's stripe in one (laser-on, laser-off) pair, triangulated on its unit's
+        sheet with the carriage at at_mm: (points, stripe flux of each)."""
+        st = extract(laser_difference(on, off, self.sp.channel), on, self.sp)
+        p, ok = unit_points(st.uv, self.cal.cameras[k], at_mm, self.cal.reference_mm, self.cal.axis)
+        return p, st.flux[ok]
 
     def section(self, index, at_mm, frames, at_cams=None):
         """One cross-section from each camera's (on, off) frames at stage position at_mm, or
-        at at_cams[k] for camera k (finish() then judges the end sections and how closed
-        each one is)."""
-        pts, cams, flux, notes = [], [], [], []
+        at at_cams[k] for camera k."""
+        pieces = {}
         for k, (on, off) in enumerate(frames):
-            st = extract(laser_difference(on, off, self.sp.channel), on, self.sp)
-            at = at_mm if at_cams is None else at_cams[k]
-            p, ok = unit_points(st.uv, self.cal.cameras[k], at, self.cal.reference_mm, self.cal.axis)
-            pts.append(p)
-            cams.append(np.full(len(p), k, np.int16))
-            flux.append(st.flux[ok])
+            pieces[k] = self.camera_points(k, on, off, at_mm if at_cams is None else at_cams[k])
+        return self.assemble(index, at_mm, pieces)
+
+    def assemble(self, index, at_mm, pieces, notes=None):
+        """A section from its cameras' points, pieces {camera: (points, flux)}: each unit's
+        points cleaned against its own sheet's (finish() then judges the end sections and
+        how closed each one is)."""
+        notes = list(notes or [])
+        ks = sorted(pieces)
+        pts = [pieces[k][0] for k in ks]
         P = np.vstack(pts) if pts else np.zeros((0, 3))
-        K = np.concatenate(cams) if cams else np.zeros(0, np.int16)
-        FL = np.concatenate(flux) if flux else np.zeros(0)
+        K = np.concatenate([np.full(len(pieces[k][0]), k, np.int16) for k in ks]) if ks \
+            else np.zeros(0, np.int16)
+        FL = np.concatenate([pieces[k][1] for k in ks]) if ks else np.zeros(0)
         U = np.array([self.cal.cameras[k].unit for k in K], np.int16)
         if len(P):
             # each unit's points lie on its own sheet; the sheets are a fraction of a mm
@@ -184,31 +216,60 @@ class ScanSession:
         with small_problems():
             return self._run()
 
+    def plan(self):
+        """The stage positions to visit, in order, each with the (section, unit) captures
+        taken there: section i takes unit j's sheet at positions[i] + shifts[j] spacings
+        (unit_shifts), within the machine's travel (beyond it, that unit is left out of
+        the section, with a note)."""
+        h = float(self.cfg["stage"]["spacing_mm"])
+        travel = float(self.cfg["stage"].get("travel_mm", np.inf))
+        at, missing = {}, {}
+        for i, p in enumerate(self.positions):
+            for j in range(len(self.cfg["units"])):
+                q = round(float(p) + int(self.shifts[j]) * h, 6)
+                if self.shifts[j] and not 0.0 <= q <= travel:
+                    missing.setdefault(i, []).append(j)
+                    continue
+                at.setdefault(q, []).append((i, j))
+        order = sorted(at) if np.all(np.diff(self.positions) >= 0) else list(at)
+        return [(q, at[q]) for q in order], missing
+
     def _run(self):
         sections, notes = [], []
         complete, error = True, None
         n = len(self.positions)
         t0 = time.monotonic()
+        plan, missing = self.plan()
+        units = self.cfg["units"]
+        wanted = {i: len(units) - len(missing.get(i, ())) for i in range(n)}
+        got = {}                                # section -> {camera: (points, flux)}, units done
+        settle = float(self.cfg["laser"].get("settle_s", 0))
         try:
             with self.stage as st:
                 if self.cfg["stage"].get("home", True):
                     if self.progress:
                         self.progress(0, n, "homing")
                     st.home()
-                for i, s in enumerate(self.positions):
+                for q, caps in plan:
                     if _cancelled(self.cancel):
-                        raise Cancelled("scan", f"cancelled after {i} of {n} sections")
-                    at = st.move_to(float(s))
-                    frames = [None] * len(self.cameras)
-                    settle = float(self.cfg["laser"].get("settle_s", 0))
-                    for u in self.cfg["units"]:
-                        got = capture_unit(st, [self.cameras[k] for k in u["cameras"]], u["index"],
-                                           settle)
-                        for k, f in zip(u["cameras"], got):
-                            frames[k] = f
-                    sections.append(self.section(i, at, frames))
-                    if self.progress:
-                        self.progress(i + 1, n, f"section {i + 1} at {at:.1f} mm")
+                        raise Cancelled("scan", f"cancelled after {len(sections)} of {n} sections")
+                    at = st.move_to(float(q))
+                    for i, j in caps:
+                        u = units[j]
+                        frames = capture_unit(st, [self.cameras[k] for k in u["cameras"]],
+                                              u["index"], settle)
+                        pieces, done = got.setdefault(i, ({}, []))
+                        for k, (on, off) in zip(u["cameras"], frames):
+                            pieces[k] = self.camera_points(k, on, off, at)
+                        done.append(j)
+                    while len(sections) < n and len(got.get(len(sections), ((), ()))[1]) == \
+                            wanted[len(sections)]:
+                        i = len(sections)
+                        pieces, _ = got.pop(i)
+                        gone = [f"unit {j} beyond the stage travel" for j in missing.get(i, ())]
+                        sections.append(self.assemble(i, float(self.positions[i]), pieces, gone))
+                        if self.progress:
+                            self.progress(i + 1, n, f"section {i + 1} at {self.positions[i]:.1f} mm")
         except (ScannerError, CameraError, Cancelled) as exc:
             complete, error = False, str(exc)
             notes.append(f"incomplete: {exc}; {len(sections)} of {n} sections kept")
@@ -218,6 +279,9 @@ class ScanSession:
                     cam.close()
                 except Exception:          # noqa: BLE001 - closing must not mask the scan's error
                     pass
+        if np.any(self.shifts):
+            notes.append("units' sheets taken from stage steps " + ", ".join(
+                f"{int(k):+d}" for k in self.shifts) + " (calibrated sheets aligned along the axis)")
         notes += self.finish(sections)
         notes.append(f"{len(sections)} sections in {time.monotonic() - t0:.1f} s")
         return _result(sections, complete, notes, error, float(self.cfg["stage"]["spacing_mm"]))
@@ -306,10 +370,8 @@ def run_scan(config=None, source="simulate", mesh_path=None, cameras=None, calib
         return _simulate(cfg, mesh_path, calibration, progress, cancel, noise, faults or {}, positions)
     if calibration is None:
         raise InputError("scan", "a real scan needs a calibration file (lastwb calibrate)")
-    srcs = list(cameras) if cameras is not None else [c["source"] for c in cfg["cameras"]]
-    if len(srcs) != len(cfg["cameras"]):
-        raise InputError("--cameras", f"{len(srcs)} cameras given, the config has "
-                                      f"{len(cfg['cameras'])}")
+    srcs = check_camera_sources(cfg, cameras if cameras is not None else
+                                [c["source"] for c in cfg["cameras"]])
     cams = []
     try:
         for s in srcs:

@@ -6,15 +6,17 @@ tests read it again to measure the scan against it.
 angular gap between a section's points, seen from its centroid across the stage axis, is at
 most processing.closed_gap_deg (10, the gap the Fit stage counts) and that gap's arc at most
 processing.closed_gap_mm (8 mm).  The tests hold every section to it wherever the true
-section (the mesh cut by the section's sheets) is a closed loop more than END_MM from the heel
-and toe tips.  Nearer the tips, where the section shrinks to a point and the sheets graze
-the caps, sections may be open (and are flagged so in the PLY): at the toe the last one or
-two (within 4 mm of the tip); at the heel, whose cap the four sheets (up to 3 mm apart
-along the foot in this simulated build) cut at different depths and whose top ridge lies
-where two units' light fades out, up to OPEN_AT_HEEL of the five sections of its last
-10 mm.  Their gaps are printed.  Where the true section is open (the sample is cut at the
-ankle and has a hole under the arch) the scan may miss no more of its surface than
-MISSING_DEG of angle: the profiles the mesh's own edge cuts in half are rejected.
+section (the mesh cut by the section's sheets) is a closed loop, down to CLOSED_FROM_MM of
+the heel and toe tips (measured: the heel closes from 2.6 mm, the toe from 3.5 mm, with
+every noise seed).  Nearer, where the section shrinks to a point and the sheets graze the
+tip, the last section may be open (and is flagged so in the PLY).  That the heel closes
+takes each unit's sheet from the stage step that puts it with the others (the sheets of
+this simulated build are 3 mm apart along the foot: the heel's outline rises 10 mm per mm
+there), and a stripe finder that keeps the grazing stripe of the heel's back ridge, holes
+left by glints and stripes under stray light.  Gaps are printed.  Where the true section
+is open (the sample is cut at the ankle and has a hole under the arch) the scan may miss no
+more of its surface than MISSING_DEG of angle: the profiles the mesh's own edge cuts in half
+are rejected.
 """
 import numpy as np
 import pytest
@@ -26,8 +28,8 @@ from LastWorkbench.scanner.session import run_scan, section_gaps
 from .conftest import FOOT
 from .meshdist import missing_arc_deg, point_mesh_distance, slice_points
 
-END_MM = 10.0           # the caps: within this of a tip a section may be open (and flagged)
-OPEN_AT_TOE, OPEN_AT_HEEL = 2, 4
+END_MM = 10.0           # the caps: the sections within this of a tip (printed)
+CLOSED_FROM_MM = {"heel": 2.5, "toe": 3.0}   # closed from this far from the tip on
 MISSING_DEG = 15.0
 CAPS = np.r_[np.arange(4.0, 22.1, 2.0), np.arange(254.0, 270.1, 2.0)]   # heel and toe caps
 NOISE_SEEDS = (1, 2)    # the caps again with other noise (the full scan is the config's seed)
@@ -64,20 +66,24 @@ def _closure_report(result, mesh):
 
 
 def _check_closure(result, mesh, label):
+    """Every section whose true section is closed and which lies CLOSED_FROM_MM or more from
+    its tip is closed.  Returns (sections over END_MM from the tips, cap sections), rows of
+    _closure_report, the true-closed ones only."""
     rows = _closure_report(result, mesh)
+    mid = 0.5 * (mesh.points[:, 0].min() + mesh.points[:, 0].max())
     inner = [r for r in rows if r[1] >= END_MM and r[2]]
     caps = [r for r in rows if r[1] < END_MM and r[2]]
-    for x0, _, _, s in inner:
-        assert s.closed, f"{label}: section at x={x0:.1f} mm open: gap {s.gap_deg:.1f} deg, {s.gap_mm:.1f} mm"
-    worst = max(inner, key=lambda r: r[3].gap_deg) if inner else (np.nan, 0, 0, Section(0, 0, None, None))
-    print(f"\n{label}: {len(inner)} closed true sections over {END_MM} mm from the tips, largest gap "
-          f"{worst[3].gap_deg:.1f} deg ({worst[3].gap_mm:.1f} mm) at x={worst[0]:.1f}; caps: "
-          + ", ".join(f"x={x:.1f} ({d:.1f} mm in): {s.gap_deg:.1f} deg {s.gap_mm:.1f} mm"
+    print(f"\n{label}: caps (x from the nearer tip: largest gap): "
+          + ", ".join(f"{'heel' if x < mid else 'toe'} {d:.1f} mm: {s.gap_deg:.1f} deg {s.gap_mm:.1f} mm"
                       f"{'' if s.closed else ' OPEN'}" for x, d, _, s in caps))
-    mid = 0.5 * (mesh.points[:, 0].min() + mesh.points[:, 0].max())
-    for end, most in ((-1, OPEN_AT_HEEL), (1, OPEN_AT_TOE)):
-        n_open = sum(1 for x, _, _, s in caps if np.sign(x - mid) == end and not s.closed)
-        assert n_open <= most, [(round(x, 1), round(s.gap_deg, 1)) for x, _, _, s in caps]
+    for x0, d, t_closed, s in rows:
+        end = "heel" if x0 < mid else "toe"
+        if t_closed and d >= CLOSED_FROM_MM[end]:
+            assert s.closed, (f"{label}: {end} section at x={x0:.1f} mm ({d:.1f} mm from the tip) "
+                              f"open: gap {s.gap_deg:.1f} deg, {s.gap_mm:.1f} mm")
+    worst = max(inner, key=lambda r: r[3].gap_deg) if inner else (np.nan, 0, 0, Section(0, 0, None, None))
+    print(f"{label}: {len(inner)} closed true sections over {END_MM} mm from the tips, largest gap "
+          f"{worst[3].gap_deg:.1f} deg ({worst[3].gap_mm:.1f} mm) at x={worst[0]:.1f}")
     return inner, caps
 
 
@@ -119,11 +125,29 @@ def test_sections_at_the_set_spacing(full_scan, cfg):
         assert len(step) > 60 and np.abs(step - h).max() < 0.01
     assert np.array_equal(np.bincount(r.section_ids, minlength=len(r.sections)),
                           [len(s.points) for s in r.sections])
+    # the units' sheets of one section lie together along the foot (each unit's curve taken
+    # from the stage step that puts it nearest the others): where its sheet crosses the
+    # section's centroid, at most spacing * (1 - 1 / units) apart (the sheets of this build
+    # are 3.1 mm apart at one stage step), plus the sheets' tilt across the foot
+    n_u = len(cfg["units"])
+    spread = []
+    for sec in r.sections:
+        if len(sec.points) < 2000 or len(np.unique(sec.units)) < n_u:
+            continue
+        c = sec.points.mean(axis=0)
+        at = []
+        for j in range(n_u):
+            n, d, _ = plane_from_points(sec.points[sec.units == j])
+            at.append((d - n[1:] @ c[1:]) / n[0])
+        spread.append(np.ptp(at))
+    print(f"\nunits' sheets within a section: {max(spread):.2f} mm apart at most "
+          f"(median {np.median(spread):.2f}) over {len(spread)} sections")
+    assert len(spread) > 60 and max(spread) <= h * (1 - 1 / n_u) + 0.25
 
 
 def test_every_section_closed_but_at_the_tips(full_scan, foot_mesh, cfg):
-    """Closed wherever the true section is, up to END_MM from the tips; nearer, the open
-    ones are flagged."""
+    """Closed wherever the true section is, down to CLOSED_FROM_MM from the tips; nearer,
+    the open ones are flagged."""
     inner, caps = _check_closure(full_scan, foot_mesh, "full foot")
     assert len(inner) >= 50                  # the forefoot to 10 mm from the toe tip
     lim = cfg["processing"]
@@ -160,6 +184,9 @@ def test_caps_closed_with_other_noise(cfg, sim_calibration, foot_mesh, noise_see
     assert r.complete, r.notes
     inner, caps = _check_closure(r, foot_mesh, f"caps, noise seed {noise_seed}")
     assert len(caps) >= 8
+    mid = 0.5 * (foot_mesh.points[:, 0].min() + foot_mesh.points[:, 0].max())
+    held = [d for x, d, _, s in caps if x < mid and d >= CLOSED_FROM_MM["heel"]]
+    assert len(held) >= 4 and min(held) < 3.0         # the heel's cap sections, 2.6 to 8.5 mm in
     d = point_mesh_distance(r.points, foot_mesh.points, foot_mesh.faces)
     print(f"caps, noise seed {noise_seed}: {len(d)} points, RMS {np.sqrt(np.mean(d ** 2)):.4f} mm, "
           f"max {d.max():.4f} mm")

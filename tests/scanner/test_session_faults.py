@@ -30,7 +30,7 @@ def test_clean_small_scan(cfg, sim_calibration):
     assert not vg.any_laser_on()
     # every unit's laser was switched on once per section and off again
     on = [e for e in vg.laser_log if e[2]]
-    assert len(on) == 4 * len(POS)
+    assert len(on) == len(cfg["units"]) * len(POS)
 
 
 @pytest.mark.parametrize("faults,message", [

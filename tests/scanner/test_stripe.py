@@ -198,3 +198,40 @@ def test_profile_cut_along_the_stripe_is_rejected():
     cut = (s.columns >= 250) & (s.columns < 350)
     assert s.rejected["asymmetric"] > 80 and cut.sum() < 5
     assert np.abs(s.uv[~cut, 1] - 240.3).max() < 0.3
+
+
+def test_stripe_over_bright_stray_light_is_found():
+    """Stray light brighter than a dim stripe just below it wins each column's maximum:
+    the search on the top-hat (background_px) finds the stripe there, unbiased."""
+    yy, xx = np.mgrid[:H, :W]
+    blob = 90 * np.exp(-((xx - 320) ** 2 + (yy - 262) ** 2) / (2 * 25.0 ** 2))
+    on, off = stripe_frames(lambda u: (240.0 + 0 * u, 0.0), sigma=2.0, peak=35, extra=blob)
+    plain = extract(laser_difference(on, off), on, StripeParams(**CAP))
+    s = extract(laser_difference(on, off), on, StripeParams(**CAP, background_px=30))
+    near = lambda st: np.abs(st.columns - 320) < 40          # noqa: E731
+    assert near(plain).sum() < 10                    # lost under the blob
+    assert near(s).sum() > 25 and np.abs(s.uv[near(s), 1] - 240).max() < 0.3
+    far, far0 = np.abs(s.columns - 320) > 100, np.abs(plain.columns - 320) > 100
+    assert far.sum() > 400 and np.allclose(s.uv[far], plain.uv[far0])   # elsewhere unchanged
+
+
+@pytest.mark.parametrize("gain,dv", [(60, 1.5), (90, 2.0), (200, 1.0)])
+def test_glint_on_the_stripe_is_cut_out(gain, dv):
+    """A specular glint (2 px) on the stripe, off its centre by dv rows: unsaturated it
+    pulls the centre by up to a pixel; the columns holding its light (glint_ratio) are
+    dropped, and the hole it leaves in a stripe that carries on is trimmed by hole_trim_px,
+    not end_trim_px: a hole of 9-13 columns, not 20."""
+    yy, xx = np.mgrid[:H, :W]
+    g = gain * np.exp(-((xx - 320) ** 2 + (yy - 240 - dv) ** 2) / (2 * 2.0 ** 2))
+    on, off = stripe_frames(lambda u: (240.0 + 0 * u, 0.0), sigma=2.0, peak=60, extra=g)
+    base = {**CAP, "end_trim_px": 5}
+    plain = extract(laser_difference(on, off), on, StripeParams(**base))
+    s = extract(laser_difference(on, off), on,
+                StripeParams(**base, glint_ratio=1.5, hole_px=12, hole_trim_px=2))
+    if gain < 200:                                   # (saturated, it was rejected anyway)
+        assert np.abs(plain.uv[:, 1] - 240).max() > 0.6
+    assert np.abs(s.uv[:, 1] - 240).max() < 0.25
+    missing = set(range(290, 351)) - set(s.columns.tolist())
+    assert 5 <= len(missing) <= 13
+    cut = extract(laser_difference(on, off), on, StripeParams(**base, glint_ratio=1.5))
+    assert len(set(range(290, 351)) - set(cut.columns.tolist())) > len(missing) + 4

@@ -105,3 +105,35 @@ def test_section_closure_angle_and_arc():
     assert section_closure(ring[:2], axis) == (360.0, float("inf"))
     small = ring / 10                               # the same gap at a tip: a tenth as long
     assert abs(section_closure(small, axis)[1] - mm / 10) < 0.05
+
+
+def test_sheet_shifts_bring_the_sheets_together():
+    """Sheets 3.1 mm apart along the axis (as built) come within one spacing less a
+    quarter of it, each moved by whole steps; the most common shift is none."""
+    from LastWorkbench.core.scanning.triangulation import sheet_shifts
+    pos = np.array([-2.27, -1.08, -0.64, 0.82])
+    k, r = sheet_shifts(pos, 2.0)
+    assert k.dtype.kind == "i" and np.allclose(pos + 2.0 * k - r, (pos + 2.0 * k - r)[0])
+    assert np.ptp(r) < 1.0 and np.ptp(pos) > 3.0
+    assert np.median(k) == 0
+    rng = np.random.default_rng(3)
+    for _ in range(200):                             # any build: at most h (1 - 1/n) apart
+        p = rng.normal(0, 2.0, rng.integers(2, 7))
+        k, r = sheet_shifts(p, 2.0)
+        assert np.ptp(r) <= 2.0 * (1 - 1 / len(p)) + 1e-9
+    k, r = sheet_shifts(np.array([0.1, -0.2, 0.3, 0.0]), 2.0)   # already together: unchanged
+    assert not k.any()
+
+
+def test_sheet_positions_from_calibrated_planes():
+    """Where each camera's sheet crosses the stage axis line: the plane x = 3 (global),
+    seen from a camera rotated and moved, crosses it at 3 whatever the camera."""
+    from LastWorkbench.core.scanning.triangulation import sheet_positions
+    R = cv2.Rodrigues(np.array([0.3, -0.2, 0.1]))[0]
+    t = np.array([10.0, -20.0, 5.0])
+    n_g, d_g = np.array([1.0, 0.0, 0.0]), 3.0
+    n_c = R.T @ n_g                                  # the same plane in the camera frame
+    d_c = d_g - n_g @ t
+    unit = UnitGeometry(CAM, R, t, n_c, d_c)
+    at = sheet_positions([unit, unit], [1.0, 0.0, 0.0], [0.0, 33.0, 58.0])
+    assert np.allclose(at, 3.0)

@@ -135,3 +135,23 @@ def nominal_intrinsics(cfg):
     c = cfg["camera"]["intrinsics"]
     K = np.array([[c["fx"], 0, c["cx"]], [0, c["fy"], c["cy"]], [0, 0, 1.0]])
     return K, np.asarray(c["dist"], float), tuple(cfg["camera"]["image_size"])
+
+
+def camera_summary(cfg):
+    """One line on the config's cameras, for the Scan panel and the CLI's errors: how many,
+    how they sit on the units, and their sources in order."""
+    cams, units = cfg["cameras"], cfg["units"]
+    per = len(cams) // max(len(units), 1)
+    where = "one ahead of its unit's sheet, one behind" if per == 2 else "one per unit"
+    return (f"{len(cams)} cameras ({where}, {len(units)} units): "
+            + ",".join(str(c["source"]) for c in cams))
+
+
+def check_camera_sources(cfg, sources, where="--cameras"):
+    """The camera sources given for a scan, one per camera of the config in its order
+    (unit 0 ahead, unit 0 behind, unit 1 ahead, ...); InputError when they do not match."""
+    srcs = list(sources)
+    if len(srcs) != len(cfg["cameras"]):
+        raise InputError(where, f"{len(srcs)} cameras given; the scanner config has "
+                                f"{camera_summary(cfg)}")
+    return srcs

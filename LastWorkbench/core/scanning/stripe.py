@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 REJECT_REASONS = ("no stripe", "border", "saturated", "ambiguous", "width", "steger",
-                  "asymmetric", "stripe end")
+                  "asymmetric", "glint", "stripe end")
 
 
 @dataclass
@@ -37,6 +37,7 @@ class StripeParams:
     window_factor: float = 2.5     # the window: this many times the extent (each side)
     weight_floor: float = 0.1      # centroid weights: the profile less this fraction of its top
     detect_blur_px: int = 0        # the peak search averages 2n + 1 columns (and 3 rows)
+    background_px: int = 0         # search, centroid: light wider than 2n+1 rows ignored (0: off)
     centroid_blur_px: int = 0      # the centroid averages 2n + 1 columns
     saturation: int = 250          # a laser-on pixel at or above this is saturated
     min_sigma_px: float = 0.4      # plausible stripe widths (second moment), pixels
@@ -54,6 +55,12 @@ class StripeParams:
     max_step_px: float = 1.5       # a jump of v between neighbouring columns ends a run...
     step_sigmas: float = 0.0       # ...unless within this many profile widths (sigma, px)
     min_run_px: int = 6            # shorter runs (after trimming) are dropped
+    glint_ratio: float = 0.0       # a column holding this many times the light of the stripe's
+    glint_window_px: int = 10      # ...columns within this many (median) is a glint (0: off)
+    end_flux_ratio: float = 0.0    # a run's end columns holding less than this fraction of its
+                                   # median light are dropped (a profile cut at a silhouette)
+    hole_px: int = 0               # a hole of at most this many rejected columns (a glint) in a
+    hole_trim_px: int = 0          # ...continuing stripe: this many trimmed at its edges
 
     @classmethod
     def from_config(cls, d):
@@ -131,6 +138,17 @@ def extract(diff, on=None, params=None, mask=None):
     rejected = dict.fromkeys(REJECT_REASONS, 0)
     dc = cv2.blur(d, (1 + 2 * int(p.centroid_blur_px), 1)) if p.centroid_blur_px else d
     ds = cv2.blur(d, (1 + 2 * int(p.detect_blur_px), 3))   # robust peak search
+    if p.background_px:
+        # stray light broader than any stripe (a blob tens of rows across, brighter than a
+        # dim stripe on top of it) would win the column's argmax and tilt the centroid's
+        # floor, and the floor the averaged noise leaves would widen a dim profile's
+        # extent: the search and the centroid work on the white top-hat along the columns
+        # (the image less its opening by a vertical line of 2n + 1 rows), which keeps
+        # whole every profile narrower than that, on a flat or sloping floor, and leaves
+        # of a blob only its cap
+        k = cv2.getStructuringElement(cv2.MORPH_RECT, (1, 1 + 2 * int(p.background_px)))
+        ds = cv2.morphologyEx(ds, cv2.MORPH_TOPHAT, k)
+        dc = cv2.morphologyEx(dc, cv2.MORPH_TOPHAT, k)
     if mask is not None:
         ds = np.where(mask, ds, 0)
     cols = np.arange(w)
@@ -203,6 +221,17 @@ def extract(diff, on=None, params=None, mask=None):
     lop = ~(np.abs(skew) <= p.max_skew) if p.max_skew > 0 else np.zeros(len(c), bool)
     rejected["asymmetric"] = int((keep & lop).sum())
     keep &= ~lop
+    if p.glint_ratio > 0 and len(c):
+        # a specular glint on the stripe: a spot brighter than the diffuse stripe around it
+        # but not saturated (it would be caught above); it pulls the centroid toward itself,
+        # by up to a pixel, while the profile stays nearly symmetric.  The diffuse stripe's
+        # light changes smoothly along it; a column holding glint_ratio times the median of
+        # its neighbours' does not
+        from scipy.ndimage import median_filter
+        ref = median_filter(flux, size=2 * int(p.glint_window_px) + 1, mode="nearest")
+        gl = flux > p.glint_ratio * np.maximum(ref, 1e-9)
+        rejected["glint"] = int((keep & gl).sum())
+        keep &= ~gl
     amb &= keep
     keep &= ~amb
     if p.track_px and amb.any():
@@ -234,7 +263,7 @@ def extract(diff, on=None, params=None, mask=None):
         lop = np.abs(v - vc) > np.maximum(p.max_disagreement_px, p.disagreement_sigmas * sig / 0.8)
         rejected["asymmetric"] += int((keep & lop).sum())
         keep &= ~lop
-    ends = _trim_runs(c[keep], v[keep], p, sig[keep] / 0.8)
+    ends = _trim_runs(c[keep], v[keep], p, sig[keep] / 0.8, flux[keep])
     rejected["stripe end"] = int((~ends).sum())
     idx = np.flatnonzero(keep)[ends]
     uv = np.c_[u, v][idx]
@@ -275,7 +304,7 @@ def _continues(cols, v, keep, cand, sigma, p):
     return ok & cand
 
 
-def _trim_runs(cols, v, p, sigma=None):
+def _trim_runs(cols, v, p, sigma=None, flux=None):
     """Keep mask that drops the ends of every run of neighbouring columns.
 
     Where the stripe is cut (an occluding edge, a hole, the edge of the lit surface) the
@@ -283,6 +312,12 @@ def _trim_runs(cols, v, p, sigma=None):
     run ends are cut off instead of trusted.  Neighbouring columns belong to one run
     while their centres differ by at most max_step_px or step_sigmas profile widths (a
     stripe crossing the columns steeply has a correspondingly wide column profile).
+
+    Where a run fades out (the surface turning out of the camera's sight cuts off part of
+    each profile) its last columns hold a fraction of the run's light and are biased
+    toward the part left: with flux given, end columns under end_flux_ratio of the run's
+    median flux are dropped too.  A grazing sheet spreads its light over more rows
+    without losing it, so this does not cut the dim, wide stripes of the caps.
     """
     n = len(cols)
     keep = np.zeros(n, bool)
@@ -291,13 +326,30 @@ def _trim_runs(cols, v, p, sigma=None):
     step = np.full(n - 1, float(p.max_step_px))
     if sigma is not None and n > 1:
         step = np.maximum(step, p.step_sigmas * 0.5 * (sigma[1:] + sigma[:-1]))
-    brk = np.r_[True, (np.diff(cols) != 1) | (np.abs(np.diff(v)) > step)]
+    dc, dv = np.diff(cols), np.abs(np.diff(v))
+    brk = np.r_[True, (dc != 1) | (dv > step)]
+    # a hole of a few rejected columns (a glint's saturated spot and the lopsided profiles
+    # around it) in a stripe that carries on at the same height is no occlusion cut: the
+    # columns beside it are whole profiles, only the nearest (the column blur reaches into
+    # the hole) are dropped
+    hole = np.r_[False, (dc > 1) & (dc <= 1 + int(p.hole_px)) & (dv <= step * dc)]
     starts = np.flatnonzero(brk)
     stops = np.r_[starts[1:], n]
-    t = int(p.end_trim_px)
+    t, th = int(p.end_trim_px), min(int(p.hole_trim_px), int(p.end_trim_px))
+    fr = float(getattr(p, "end_flux_ratio", 0.0)) if flux is not None else 0.0
     for a, b in zip(starts, stops):
-        if b - a - 2 * t >= p.min_run_px:
-            keep[a + t:b - t] = True
+        ta = th if hole[a] else t
+        tb = th if b < n and hole[b] else t
+        if fr > 0 and b - a - ta - tb >= p.min_run_px:
+            low = flux[a:b] < fr * np.median(flux[a + ta:b - tb])
+            if not hole[a]:
+                while ta < b - a and low[ta]:
+                    ta += 1
+            if not (b < n and hole[b]):
+                while tb < b - a - ta and low[b - a - 1 - tb]:
+                    tb += 1
+        if b - a - ta - tb >= p.min_run_px:
+            keep[a + ta:b - tb] = True
     return keep
 
 

@@ -219,3 +219,42 @@ def section_closure(points, axis):
     i = int(np.argmax(gaps))
     length = gaps[i] * 0.5 * (rad[i] + rad[(i + 1) % len(rad)])
     return float(np.degrees(gaps[i])), float(length)
+
+
+def sheet_positions(cameras, axis, point):
+    """Where each camera's laser sheet (its calibrated plane, UnitGeometry) crosses the line
+    along the stage axis through point (global frame), in mm along the axis with the stage
+    at the calibration's reference position."""
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    q = np.asarray(point, float)
+    out = []
+    for u in cameras:
+        n = np.asarray(u.R) @ np.asarray(u.plane_n, float)        # the plane in the global frame
+        d = float(u.plane_d) + n @ np.asarray(u.t, float)
+        out.append((d - n @ q) / (n @ a))
+    return np.array(out)
+
+
+def sheet_shifts(positions, spacing):
+    """Stage steps (integers) to take each sheet's curve from so that the sheets of one
+    section lie together along the axis.
+
+    positions: each sheet's position along the axis (sheet_positions, one per sheet).  The
+    sheets of a built scanner are not coplanar (a laser tilted 0.4 degree about its fan
+    origin 260 mm out moves its sheet 1.8 mm along the axis): taken at one stage step they
+    cut the foot up to a few mm apart, which where the foot's outline changes fast along
+    it (the heel and toe caps) makes one section of curves of different sizes.  Taking a
+    sheet's curve from a neighbouring step moves it by a whole spacing; the shifts chosen
+    leave the sheets the least spread (at most one spacing, usually much less).
+    Returns (shifts, residual positions relative to the section's position)."""
+    p = np.asarray(positions, float)
+    h = float(spacing)
+    best = None
+    for c in np.r_[p, p + 0.5 * h]:                   # the section's position, candidates
+        k = np.rint((c - p) / h)
+        r = p + k * h - c
+        key = (np.ptp(r), np.abs(k).sum(), np.abs(r).max())
+        if best is None or key < best[0]:
+            best = (key, k.astype(int), r)
+    k, r = best[1], best[2]
+    return k - int(np.rint(np.median(k))), r
