@@ -43,13 +43,16 @@ def _check(args):
     return ext, machine
 
 
-def read_last_mesh(path, ext, tolerance):
-    """(vertices, faces) in mm, canonical frame."""
+def read_last_mesh(path, ext, tolerance, info=None):
+    """(vertices, faces) in mm, canonical frame; `info` (a dict) gets the mesher and the
+    largest facet deviation it guarantees (document.toolpath_feature.shape_mesh)."""
+    info = {} if info is None else info
     if ext in MESH_EXT:
         from LastWorkbench.core.scanio import read_scan
         m = read_scan(path, min_points=4, one_body=False)
         if m.faces is None or not len(m.faces):
             raise InputError(path, "a last mesh needs triangles, this file has points only")
+        info.update(mesher="the file's own triangles")
         return m.points, m.faces
     from LastWorkbench.freecad_env import import_freecad
     try:
@@ -57,7 +60,7 @@ def read_last_mesh(path, ext, tolerance):
     except ImportError as exc:
         raise InputError(path, f"reading STEP needs FreeCAD ({exc}); or give an STL mesh")
     from LastWorkbench.document.toolpath_feature import read_shape, shape_mesh
-    return shape_mesh(read_shape(path), tolerance)
+    return shape_mesh(read_shape(path), tolerance, info)
 
 
 def run(vertices, faces, args, machine, progress=None):
@@ -74,7 +77,8 @@ def cmd_toolpath(args):
     ext, machine = _check(args)
     progress = Progress("toolpath")
     progress(0, 4, "reading the last")
-    v, f = read_last_mesh(args.last, ext, args.mesh_tolerance)
+    mesh_info = {}
+    v, f = read_last_mesh(args.last, ext, args.mesh_tolerance, mesh_info)
     from LastWorkbench.core.units import check_extent_mm
     # wide bounds: children's lasts, and the small test parts a shop mills first
     check_extent_mm(v, args.last, "a millable part", lo=20.0, hi=1000.0)
@@ -85,6 +89,7 @@ def cmd_toolpath(args):
     with atomic_path(png) as tmp:
         sim, _, _ = simulate(tp, machine, n_theta=args.sim_angles, dz=args.sim_dz, map_png=tmp)
     report = summary(tp, machine, sim, args, len(f))
+    report["mesh"].update(mesh_info)
     with atomic_open(args.out, "w", encoding="ascii") as fh:
         fh.write(text)
     js = base + ".json"
@@ -156,7 +161,8 @@ def register(sub):
     p.add_argument("--post", default="linuxcnc", help="linuxcnc, grblhal or fanuc (a machine in resources/machines)")
     p.add_argument("--machine", help="a machine JSON file (overrides --post)")
     p.add_argument("--out", required=True, help="G-code file; .json and _map.png are written beside it")
-    p.add_argument("--mesh-tolerance", type=float, default=0.05, help="STEP tessellation deflection, mm")
+    p.add_argument("--mesh-tolerance", type=float, default=0.05,
+                   help="STEP tessellation: largest distance of a facet from the surface, mm")
     p.add_argument("--no-roughing", action="store_true", help="finishing only")
     p.add_argument("--sim-angles", type=int, default=36, help="meridians of the stock simulation")
     p.add_argument("--sim-dz", type=float, default=0.1,

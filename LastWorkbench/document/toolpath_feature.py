@@ -98,17 +98,63 @@ def read_shape(path):
     return shape
 
 
-def shape_mesh(shape, tolerance=0.05):
-    """(vertices, faces) of the shape; `tolerance` is the linear deflection in mm (the
-    largest distance between the mesh and the surface)."""
-    import MeshPart
+def shape_mesh(shape, tolerance=0.05, info=None):
+    """(vertices, faces) of the shape, every facet within `tolerance` mm of the surface.
+
+    A last from our pipeline (one periodic B-spline face closed on its heel point and toe
+    tip, or with planar caps) is meshed from its B-spline by core.toolpath.tessellate,
+    which checks every facet against the surface: OCCT's mesher (MeshPart) left facets
+    0.42 mm inside such a last at LinearDeflection 0.05 (and at 0.02), and the cutter
+    follows the mesh.  Any other shape goes to MeshPart.  `info` (a dict) gets the mesher
+    and the deviation it guarantees."""
     import numpy as np
     if not tolerance > 0:
         raise InputError("mesh tolerance", f"must be > 0 mm (got {tolerance})")
+    info = {} if info is None else info
+    surface = last_surface(shape)
+    if surface is not None:
+        from LastWorkbench.core.toolpath.tessellate import tessellate
+        v, f, dev = tessellate(surface, float(tolerance))
+        # the poles are read off the face's surface: check a few vertices lie on the
+        # shape itself (a located face would not; then OCCT meshes it)
+        import Part
+        probe = v[np.linspace(0, len(v) - 1, 12).astype(int)]
+        if max(shape.distToShape(Part.Vertex(*map(float, p)))[0] for p in probe) < 1e-4:
+            info.update(mesher="the last's B-spline surface, every facet checked against it",
+                        max_deviation_mm=float(dev))
+            return v, f
+    import MeshPart
     m = MeshPart.meshFromShape(Shape=shape, LinearDeflection=float(tolerance),
                                AngularDeflection=0.5, Relative=False)
     pts, tris = m.Topology
+    info.update(mesher="FreeCAD MeshPart, LinearDeflection (facets not checked against the surface)")
     return np.array([tuple(p) for p in pts], float), np.array(tris, np.int64)
+
+
+def last_surface(shape):
+    """core.toolpath.tessellate.Surface of a last skinned by core/skin.py (one B-spline
+    face periodic in u, non-rational, closed at both ends by collapsed pole rows or at
+    most two planar caps), or None for any other shape."""
+    from LastWorkbench.core.toolpath.tessellate import Surface
+    import numpy as np
+    faces = shape.Faces
+    bs = [fc for fc in faces if fc.Surface.__class__.__name__ == "BSplineSurface"]
+    if len(bs) != 1 or len(faces) > 3:
+        return None
+    if any(fc.Surface.__class__.__name__ != "Plane" for fc in faces if fc is not bs[0]):
+        return None
+    s = bs[0].Surface
+    if not s.isUPeriodic() or s.isVPeriodic() or s.isURational() or s.isVRational():
+        return None
+    closed = sum(1 for e in bs[0].Edges if e.Degenerated)
+    if closed + (len(faces) - 1) != 2:
+        return None
+    poles = np.array([[tuple(p) for p in row] for row in s.getPoles()], float)
+    try:
+        return Surface(poles, s.getUKnots(), s.getUMultiplicities(), s.getVKnots(),
+                       s.getVMultiplicities(), s.UDegree, s.VDegree)
+    except InputError:
+        return None
 
 
 def last_shape(obj):
@@ -152,11 +198,13 @@ def compute(shape, tool_diameter, scallop, post="linuxcnc", mesh_tolerance=0.05,
     from LastWorkbench.core.toolpath.stock import simulate as run_sim
     from LastWorkbench.core.toolpath.strategy import plan
     machine = load_machine(post)
-    v, f = shape_mesh(shape, mesh_tolerance)
+    mesh = {"tolerance_mm": mesh_tolerance}
+    v, f = shape_mesh(shape, mesh_tolerance, mesh)
     tp = plan(v, f, tool_diameter, scallop, machine, roughing=roughing)
     text = gcode(tp, machine)
     report = {"tool_diameter_mm": tp.tool.diameter, "stepover_mm": tp.stepover,
-              "n_cutter_locations": tp.n_cutter_locations, "machine": machine["name"]}
+              "n_cutter_locations": tp.n_cutter_locations, "machine": machine["name"],
+              "mesh": dict(mesh, triangles=int(len(f)))}
     if simulate:
         sim, _, _ = run_sim(tp, machine, n_theta=sim_angles, dz=sim_dz, map_png=map_png)
         report.update(sim)

@@ -1,0 +1,58 @@
+"""The mesh the toolpath is planned and checked on: a last from our pipeline is meshed
+from its own B-spline surface with every facet within the tolerance (the cutter follows
+the mesh, so a sagging facet is a gouge of the real last); other shapes go to OCCT."""
+import os
+
+import numpy as np
+import pytest
+
+from ..conftest import ROOT
+
+
+@pytest.fixture(scope="module")
+def standard_last(freecad):
+    """The bundled running last 265M skinned as Customize skins a custom last (rounded
+    G1 ends closing on the heel point and the toe tip), as a FreeCAD solid."""
+    from LastWorkbench.core.lastdb import load_last
+    from LastWorkbench.document.last_solid import solid_from_sections
+    last = load_last(os.path.join(ROOT, "resources", "lastdb", "running", "265M.json"))
+    return solid_from_sections(last.sections, ends=last.ends())
+
+
+def surface_samples(shape, n=20000, seed=0):
+    face = [f for f in shape.Faces if f.Surface.__class__.__name__ == "BSplineSurface"][0]
+    u0, u1, v0, v1 = face.ParameterRange
+    rng = np.random.default_rng(seed)
+    s = face.Surface
+    return np.array([tuple(s.value(u, v)) for u, v in zip(rng.uniform(u0, u1, n), rng.uniform(v0, v1, n))])
+
+
+@pytest.mark.parametrize("tol", [0.05, 0.02])
+def test_last_meshed_from_its_surface_within_tolerance(standard_last, tol):
+    from LastWorkbench.core.toolpath.envelope import MeshDistance
+    from LastWorkbench.document.toolpath_feature import shape_mesh
+    info = {}
+    v, f = shape_mesh(standard_last, tol, info)
+    assert info["mesher"].startswith("the last's B-spline") and info["max_deviation_mm"] <= tol
+    d = MeshDistance(v, f, spacing=0.5)(surface_samples(standard_last), reach=2.0)
+    assert d.max() <= 1.1 * tol                 # checked at centroid and mid-edges: 10 % slack
+    assert d.max() > 0.2 * tol                  # the tolerance is used, not undercut tenfold
+    # closed: every edge in two triangles
+    e = np.sort(np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    assert np.all(np.unique(e, axis=0, return_counts=True)[1] == 2)
+    # the vertices lie on the solid itself (its frame, not the surface's own)
+    import Part
+    probe = v[np.random.default_rng(1).choice(len(v), 40, replace=False)]
+    assert max(standard_last.distToShape(Part.Vertex(*map(float, p)))[0] for p in probe) < 1e-6
+
+
+def test_other_shapes_go_to_occt(freecad):
+    import Part
+    from LastWorkbench.core.errors import InputError
+    from LastWorkbench.document.toolpath_feature import shape_mesh
+    info = {}
+    v, f = shape_mesh(Part.makeCylinder(10, 80), 0.05, info)
+    assert info["mesher"].startswith("FreeCAD MeshPart") and len(f) > 20
+    assert v[:, 2].max() == pytest.approx(80.0)
+    with pytest.raises(InputError):
+        shape_mesh(Part.makeCylinder(10, 80), 0.0)
