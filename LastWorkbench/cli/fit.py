@@ -81,25 +81,45 @@ def cmd_fit(args):
 
 
 def cmd_demo(args):
-    """The whole pipeline on the bundled sample foot (grows as stages land)."""
+    """The whole pipeline on the bundled sample foot: a simulated scan of it, the fit of
+    that scan's sections, the custom running last (segment, measure, standard last,
+    4.1-4.3, solid, STEP) and its milling program with the stock-removal check.  The
+    toolpath uses a demo-sized cut (10 mm ball, 0.1 mm scallop) so it takes minutes,
+    not the quarter hour of a 6 mm / 0.02 mm finish."""
+    import time
     from LastWorkbench import RESOURCES
     out = args.out
     os.makedirs(out, exist_ok=True)
     sample = os.path.join(RESOURCES, "samples", "foot_right.stl")
-    print(f"demo: fitting the bundled sample foot {sample}")
-    ns = argparse.Namespace(scan=sample, spacing=2.0, tolerance=0.05, units=None, param="chord",
-                            out=os.path.join(out, "curves.json"),
-                            fcstd=os.path.join(out, "foot_fit.FCStd"))
-    cmd_fit(ns)
-    from LastWorkbench.cli.customize import cmd_customize
-    print("demo: customizing a running last for it (standard last from the database)")
-    cmd_customize(argparse.Namespace(foot=sample, shoe_type="running", last=None, last_db=None,
-                                     allowances=None, constraints=None, out=out))
-    print(f"demo: results in {out}: curves.json, foot_fit.FCStd, last.step, last.FCStd, "
-          f"report.json, report.png")
+    t0 = time.monotonic()
+
+    def stage(text):
+        print(f"demo [{time.monotonic() - t0:5.0f} s]: {text}", flush=True)
+
+    from LastWorkbench.cli.main import build_parser
+    parser = build_parser()
+
+    def run(*argv):
+        ns = parser.parse_args([str(x) for x in argv])
+        rc = ns.func(ns)
+        if rc:
+            from LastWorkbench.core.errors import LastWBError
+            raise LastWBError("demo", f"the {argv[0]} stage stopped (exit status {rc})")
+
+    scan = os.path.join(out, "scan.ply")
+    stage(f"scanning the bundled sample foot on the simulated light-section scanner ({sample})")
+    run("scan", "--simulate", sample, "--out", scan)
+    stage("fitting closed NURBS cross-sections to the scan")
+    run("fit", scan, "--out", os.path.join(out, "curves.json"),
+        "--fcstd", os.path.join(out, "foot_fit.FCStd"))
+    stage("customizing a running last for the foot (girths are cut from the foot's mesh)")
+    run("customize", "--foot", sample, "--shoe-type", "running", "--out", out)
+    stage("milling program for the last (roughing, helical finish, stock-removal check)")
+    run("toolpath", "--last", os.path.join(out, "last.step"), "--tool-diameter", 10,
+        "--scallop", 0.1, "--post", "linuxcnc", "--out", os.path.join(out, "last.ngc"))
+    stage(f"results in {out}: scan.ply, curves.json, foot_fit.FCStd, last.step, last.FCStd, "
+          f"report.json, report.png, last.ngc, last.json, last_map.png")
     return 0
-
-
 
 
 def register(sub):
