@@ -30,6 +30,11 @@ try:
     result["four_problem"] = p.camera_problem()
     p.cameras.setText(",".join(str(k) for k in range(8)))
     result["eight_problem"] = p.camera_problem()
+    p.form.resize(420, p.form.sizeHint().height())
+    p.form.show()
+    pump()
+    result["png_saved"] = bool(p.form.grab().save(CONFIG["png"]))
+    p.form.hide()
     p.config.setText(CONFIG["small_config"])           # a 3-unit scanner, one camera each
     p.config.editingFinished.emit()
     pump()
@@ -52,8 +57,11 @@ def test_scan_panel_follows_the_config_cameras(tmp_path):
     small["camera"]["source"] = [5, 6, 7]
     path = tmp_path / "three_units.json"
     path.write_text(json.dumps(small))
+    png = os.path.join(ARTIFACTS, "gui_scan_panel.png")
+    if os.path.exists(png):
+        os.remove(png)
     result, output, seconds = run_macro(PANEL_MACRO, "gui_scan_panel",
-                                        {"small_config": str(path)}, str(tmp_path))
+                                        {"small_config": str(path), "png": png}, str(tmp_path))
     print(f"\nscan panel macro: {seconds:.1f} s; hints {result.get('default_hint')!r}, "
           f"{result.get('small_hint')!r}; refusal {result.get('four_problem')!r}")
     assert not result["errors"], "\n".join(result["errors"])
@@ -64,3 +72,5 @@ def test_scan_panel_follows_the_config_cameras(tmp_path):
     assert result["eight_problem"] is None
     assert result["small_hint"].endswith("5,6,7") and "8 cameras given" in result["small_problem"]
     assert result["small_ok"] is None
+    # the panel as the user sees it, eight cameras asked for (tests/artifacts)
+    assert result["png_saved"] and os.path.getsize(png) > 2000
