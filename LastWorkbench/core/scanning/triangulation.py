@@ -177,17 +177,22 @@ def clean_section(points, units, axis, centre, max_radius=None, k=8, cut_mm=0.3,
     return keep
 
 
-def angular_gap_deg(points, centre, axis):
-    """Largest angular gap (degrees) of a section's points seen from the stage axis at centre."""
-    p = np.asarray(points, float)
-    if len(p) < 2:
-        return 360.0
+def _across(axis):
+    """Two unit vectors spanning the plane across the stage axis."""
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     e1 = np.cross(axis, [0.0, 0.0, 1.0])
     if np.linalg.norm(e1) < 1e-6:
         e1 = np.cross(axis, [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(axis, e1)
+    return e1, np.cross(axis, e1)
+
+
+def angular_gap_deg(points, centre, axis):
+    """Largest angular gap (degrees) of a section's points seen from the stage axis at centre."""
+    p = np.asarray(points, float)
+    if len(p) < 2:
+        return 360.0
+    e1, e2 = _across(axis)
     rel = p - centre
     ang = np.sort(np.arctan2(rel @ e2, rel @ e1))
     gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
@@ -204,12 +209,7 @@ def section_closure(points, axis):
     p = np.asarray(points, float)
     if len(p) < 3:
         return 360.0, float("inf")
-    axis = np.asarray(axis, float) / np.linalg.norm(axis)
-    e1 = np.cross(axis, [0.0, 0.0, 1.0])
-    if np.linalg.norm(e1) < 1e-6:
-        e1 = np.cross(axis, [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(axis, e1)
+    e1, e2 = _across(axis)
     rel = p - p.mean(axis=0)
     q = np.c_[rel @ e1, rel @ e2]
     ang = np.arctan2(q[:, 1], q[:, 0])
