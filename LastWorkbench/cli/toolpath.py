@@ -44,31 +44,34 @@ def _check(args):
 
 
 def read_last_mesh(path, ext, tolerance, info=None):
-    """(vertices, faces) in mm, canonical frame; `info` (a dict) gets the mesher and the
-    largest facet deviation it guarantees (document.toolpath_feature.shape_mesh)."""
+    """(vertices, faces, surface) in mm, canonical frame; `surface` is the last's
+    B-spline when the STEP holds one (else None: a mesh file, another solid); `info` (a
+    dict) gets the mesher and the largest facet deviation it guarantees
+    (document.toolpath_feature.shape_mesh_surface)."""
     info = {} if info is None else info
     if ext in MESH_EXT:
         from LastWorkbench.core.scanio import read_scan
         m = read_scan(path, min_points=4, one_body=False)
         if m.faces is None or not len(m.faces):
             raise InputError(path, "a last mesh needs triangles, this file has points only")
-        info.update(mesher="the file's own triangles")
-        return m.points, m.faces
+        info.update(mesher="the file's own triangles", cutter_locations="on the mesh")
+        return m.points, m.faces, None
     from LastWorkbench.freecad_env import import_freecad
     try:
         import_freecad()
     except ImportError as exc:
         raise InputError(path, f"reading STEP needs FreeCAD ({exc}); or give an STL mesh")
-    from LastWorkbench.document.toolpath_feature import read_shape, shape_mesh
-    return shape_mesh(read_shape(path), tolerance, info)
+    from LastWorkbench.document.toolpath_feature import read_shape, shape_mesh_surface
+    return shape_mesh_surface(read_shape(path), tolerance, info)
 
 
-def run(vertices, faces, args, machine, progress=None):
+def run(vertices, faces, args, machine, progress=None, surface=None):
     from LastWorkbench.core.toolpath.post import gcode
     from LastWorkbench.core.toolpath.stock import simulate
     from LastWorkbench.core.toolpath.strategy import plan
     tp = plan(vertices, faces, args.tool_diameter, args.scallop, machine,
-              roughing=not args.no_roughing, progress=progress)
+              roughing=not args.no_roughing, progress=progress, surface=surface,
+              mesh_tolerance=args.mesh_tolerance)
     text = gcode(tp, machine)
     return tp, text, simulate
 
@@ -78,11 +81,11 @@ def cmd_toolpath(args):
     progress = Progress("toolpath")
     progress(0, 4, "reading the last")
     mesh_info = {}
-    v, f = read_last_mesh(args.last, ext, args.mesh_tolerance, mesh_info)
+    v, f, surface = read_last_mesh(args.last, ext, args.mesh_tolerance, mesh_info)
     from LastWorkbench.core.units import check_extent_mm
     # wide bounds: children's lasts, and the small test parts a shop mills first
     check_extent_mm(v, args.last, "a millable part", lo=20.0, hi=1000.0)
-    tp, text, simulate = run(v, f, args, machine, progress)
+    tp, text, simulate = run(v, f, args, machine, progress, surface)
     progress(2, 4, "simulating the cut")
     base = os.path.splitext(args.out)[0]
     png = base + "_map.png"

@@ -99,7 +99,15 @@ def read_shape(path):
 
 
 def shape_mesh(shape, tolerance=0.05, info=None):
-    """(vertices, faces) of the shape, every facet within `tolerance` mm of the surface.
+    """(vertices, faces) of the shape, every facet within `tolerance` mm of the surface
+    (see shape_mesh_surface)."""
+    return shape_mesh_surface(shape, tolerance, info)[:2]
+
+
+def shape_mesh_surface(shape, tolerance=0.05, info=None):
+    """(vertices, faces, surface) of the shape, every facet within `tolerance` mm of
+    the surface; `surface` is the last's B-spline (core.toolpath.surface.Surface, on
+    which the planner finishes its cutter locations) or None.
 
     A last from our pipeline (one periodic B-spline face closed on its heel point and toe
     tip, or with planar caps) is meshed from its B-spline by core.toolpath.tessellate,
@@ -121,21 +129,23 @@ def shape_mesh(shape, tolerance=0.05, info=None):
         probe = v[np.linspace(0, len(v) - 1, 12).astype(int)]
         if max(shape.distToShape(Part.Vertex(*map(float, p)))[0] for p in probe) < 1e-4:
             info.update(mesher="the last's B-spline surface, every facet checked against it",
-                        max_deviation_mm=float(dev))
-            return v, f
+                        max_deviation_mm=float(dev),
+                        cutter_locations="on the B-spline surface (found on the mesh, finished on the surface)")
+            return v, f, surface
     import MeshPart
     m = MeshPart.meshFromShape(Shape=shape, LinearDeflection=float(tolerance),
                                AngularDeflection=0.5, Relative=False)
     pts, tris = m.Topology
-    info.update(mesher="FreeCAD MeshPart, LinearDeflection (facets not checked against the surface)")
-    return np.array([tuple(p) for p in pts], float), np.array(tris, np.int64)
+    info.update(mesher="FreeCAD MeshPart, LinearDeflection (facets not checked against the surface)",
+                cutter_locations="on the mesh")
+    return np.array([tuple(p) for p in pts], float), np.array(tris, np.int64), None
 
 
 def last_surface(shape):
-    """core.toolpath.tessellate.Surface of a last skinned by core/skin.py (one B-spline
+    """core.toolpath.surface.Surface of a last skinned by core/skin.py (one B-spline
     face periodic in u, non-rational, closed at both ends by collapsed pole rows or at
     most two planar caps), or None for any other shape."""
-    from LastWorkbench.core.toolpath.tessellate import Surface
+    from LastWorkbench.core.toolpath.surface import Surface
     import numpy as np
     faces = shape.Faces
     bs = [fc for fc in faces if fc.Surface.__class__.__name__ == "BSplineSurface"]
@@ -199,8 +209,9 @@ def compute(shape, tool_diameter, scallop, post="linuxcnc", mesh_tolerance=0.05,
     from LastWorkbench.core.toolpath.strategy import plan
     machine = load_machine(post)
     mesh = {"tolerance_mm": mesh_tolerance}
-    v, f = shape_mesh(shape, mesh_tolerance, mesh)
-    tp = plan(v, f, tool_diameter, scallop, machine, roughing=roughing)
+    v, f, surface = shape_mesh_surface(shape, mesh_tolerance, mesh)
+    tp = plan(v, f, tool_diameter, scallop, machine, roughing=roughing, surface=surface,
+              mesh_tolerance=mesh_tolerance)
     text = gcode(tp, machine)
     report = {"tool_diameter_mm": tp.tool.diameter, "stepover_mm": tp.stepover,
               "n_cutter_locations": tp.n_cutter_locations, "machine": machine["name"],

@@ -18,6 +18,35 @@ def test_prism_closed_form(n_sides, apothem, r):
     assert np.abs(got - want).max() < 1e-6
 
 
+def test_contact_points_are_on_the_mesh_at_the_ball_radius():
+    """contact=True: the touched point lies on the mesh, r from the ball centre, and on
+    the flat sides of a prism it is the foot of the centre on the face."""
+    from LastWorkbench.core.toolpath.envelope import MeshDistance
+    v, f = prism(12, 30.0, 0.0, 100.0, n_rings=5)
+    r = 3.0
+    dc = DropCutter(v, f, r, axis=(0.0, 0.0))
+    rng = np.random.default_rng(4)
+    a, z = rng.uniform(0, 360, 3000), rng.uniform(-2.0, 102.0, 3000)
+    R, touch = dc.centre_radius(a, z, contact=True)
+    assert np.array_equal(R, dc.centre_radius(a, z))
+    hit = np.isfinite(R)
+    assert hit.mean() > 0.9 and np.isnan(touch[~hit]).all()
+    ar = np.radians(a[hit])
+    c = np.c_[R[hit] * np.sin(ar), R[hit] * np.cos(ar), z[hit]]
+    assert np.abs(np.linalg.norm(c - touch[hit], axis=1) - r).max() < 1e-9
+    assert MeshDistance(v, f)(touch[hit], reach=1.0).max() < 1e-9
+    # within 10 deg of a face's normal (faces at 0, 30, ... deg) the contact is inside
+    # that face: the foot of the centre, r along the face normal
+    phi = (a + 15.0) % 30.0 - 15.0
+    side = hit & (z > 5) & (z < 95) & (np.abs(phi) < 10.0)
+    face = np.radians(a[side] - phi[side])
+    n = np.c_[np.sin(face), np.cos(face), np.zeros(side.sum())]
+    ar = np.radians(a[side])
+    c = np.c_[R[side] * np.sin(ar), R[side] * np.cos(ar), z[side]]
+    assert side.sum() > 1000
+    assert np.abs(touch[side] - (c - r * n)).max() < 1e-9
+
+
 def test_prism_off_axis_and_tip():
     """The axis through any point: the mesh moved by (cx, cy) gives the same CLs."""
     v, f = prism(10, 25.0, 0.0, 80.0, centre=(4.0, -7.0))

@@ -4,6 +4,8 @@ import os
 
 import numpy as np
 
+from LastWorkbench.core.toolpath.surface import Surface
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
@@ -96,3 +98,21 @@ def spheroid(a=15.0, b=25.0, m=120, n_rings=60):
     rings = np.array([np.c_[a * np.sin(p) * np.sin(th), a * np.sin(p) * np.cos(th),
                             np.full(m, -b * np.cos(p))] for p in phi])
     return ring_mesh(rings)
+
+
+def capsule_surface(radius=20.0, length=60.0, nu=12, wobble=3.0):
+    """Periodic cubic in u (nu poles on a circle, a wobble around so the bending varies),
+    clamped in v, both end rows collapsed on the axis: closed like a skinned last."""
+    th = 2 * np.pi * np.arange(nu) / nu
+    rows = []
+    zs = [-8.0, -8.0, -2.0, 10.0, 30.0, 50.0, length + 2.0, length + 8.0, length + 8.0]
+    scale = [0.0, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 0.9, 0.0]
+    for z, s in zip(zs, scale):
+        rho = s * (radius + wobble * np.cos(3 * th) * (z > 0) * (z < length))
+        rows.append(np.c_[rho * np.cos(th), rho * np.sin(th), np.full(nu, z)])
+    poles = np.stack(rows, axis=1)                        # (nu, nv, 3)
+    nv = poles.shape[1]
+    inner = np.linspace(0.0, 1.0, nv - 2)
+    v_knots = inner * 80.0
+    v_mults = np.r_[4, np.ones(nv - 4, int), 4]
+    return Surface(poles, np.arange(nu + 1) / nu, np.ones(nu + 1, int), v_knots, v_mults)

@@ -56,3 +56,39 @@ def test_other_shapes_go_to_occt(freecad):
     assert v[:, 2].max() == pytest.approx(80.0)
     with pytest.raises(InputError):
         shape_mesh(Part.makeCylinder(10, 80), 0.0)
+
+
+def test_cutter_locations_on_a_real_last_are_on_its_surface(standard_last):
+    """The planner gets the last's B-spline with its mesh; the drop-cutter finished on it
+    agrees with one on a mesh five times finer, where the mesh's own does not (its
+    chords sag inside the convex last), heel and toe ends included."""
+    from LastWorkbench.core.toolpath.droptool import DropCutter
+    from LastWorkbench.core.toolpath.strategy import part_frame, to_part
+    from LastWorkbench.core.toolpath.surface_drop import SurfaceDrop
+    from LastWorkbench.core.toolpath.tessellate import tessellate
+    from LastWorkbench.document.toolpath_feature import shape_mesh_surface
+    info = {}
+    v, f, S = shape_mesh_surface(standard_last, 0.05, info)
+    assert S is not None and info["cutter_locations"].startswith("on the B-spline surface")
+    frame = part_frame(v, f)
+    pv = to_part(v, frame)
+    SP = S.transformed(frame["rotation"], frame["origin"])
+    mesh = DropCutter(pv, f, 3.0, axis=(0.0, 0.0))
+    on_surface = SurfaceDrop(mesh, SP, 0.05)
+    fv, ff, _ = tessellate(SP, 0.01)
+    fine = DropCutter(fv, ff, 3.0, axis=(0.0, 0.0))
+    rng = np.random.default_rng(5)
+    z0, z1 = float(pv[:, 2].min()), float(pv[:, 2].max())
+    a = rng.uniform(0, 360, 4000)
+    z = np.r_[rng.uniform(z0 - 2, z1 + 2, 3000), rng.uniform(z0 - 2, z0 + 8, 500), rng.uniform(z1 - 8, z1 + 2, 500)]
+    ref, coarse = fine.centre_radius(a, z), mesh.centre_radius(a, z)
+    ok = np.isfinite(ref) & np.isfinite(coarse)        # beyond the tips one may touch, not the other
+    assert ok.sum() > 3500
+    e_mesh = (coarse - ref)[ok]
+    e_surf = (on_surface.centre_radius(a, z) - ref)[ok]
+    # below the truth is a gouge: the mesh's by most of its tolerance, the surface's by
+    # no more than the fine mesh's own
+    assert -e_mesh.min() > 0.03
+    assert -e_surf.min() <= 0.012
+    assert np.quantile(np.abs(e_surf), 0.99) <= 0.01        # above it: the fine mesh sags too
+    assert on_surface.stats["on_surface"] > 0.97 * np.isfinite(coarse).sum()

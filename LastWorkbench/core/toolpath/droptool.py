@@ -266,9 +266,10 @@ class DropCutter:
         ok &= (l1 >= eps) & (l2 >= eps) & (l1 + l2 <= 1 - eps)
         return np.where(ok, H, -np.inf)
 
-    def centre_radius(self, a_deg, z, floor=-np.inf):
+    def centre_radius(self, a_deg, z, floor=-np.inf, contact=False):
         """Ball-centre radius at each (a_deg, z) pair (broadcast); `floor` where nothing
-        is touched (e.g. beyond the ends)."""
+        is touched (e.g. beyond the ends).  With `contact`, also the point of the mesh
+        the ball touches there ((..., 3), nan where it touches nothing)."""
         a_deg, z = np.broadcast_arrays(np.asarray(a_deg, float), np.asarray(z, float))
         shape = a_deg.shape
         a = np.radians(a_deg.ravel())
@@ -278,20 +279,48 @@ class DropCutter:
         inv = np.empty_like(order)
         inv[order] = np.arange(len(order))
         a, z = a[order], z[order]
-        best = self._drop(a, z)
+        best, kind, prim = self._drop(a, z, track=contact)
         near_axis = np.flatnonzero(best < self.r)
         if len(near_axis):
-            best[near_axis] = np.maximum(best[near_axis],
-                                         self._drop(a[near_axis], z[near_axis], behind=True))
-        return np.maximum(best[inv], floor).reshape(shape)
+            b2, k2, p2 = self._drop(a[near_axis], z[near_axis], behind=True, track=contact)
+            up = b2 > best[near_axis]
+            best[near_axis[up]] = b2[up]
+            if contact:
+                kind[near_axis[up]], prim[near_axis[up]] = k2[up], p2[up]
+        R = np.maximum(best[inv], floor).reshape(shape)
+        if not contact:
+            return R
+        b = np.where(np.isfinite(best), best, 0.0)
+        c = np.c_[b * np.sin(a), b * np.cos(a), z]
+        return R, self._contact(c, kind, prim)[inv].reshape(shape + (3,))
 
-    def _drop(self, a, z, behind=False):
+    def _contact(self, c, kind, prim):
+        """The point of the winning primitive nearest to each ball centre c."""
+        out = np.full((len(c), 3), np.nan)
+        k = kind == 0
+        out[k] = self.v[prim[k]]
+        k = np.flatnonzero(kind == 1)
+        if len(k):
+            P, d = self.eP[prim[k]], self.ed[prim[k]]
+            t = np.clip(np.einsum("ij,ij->i", c[k] - P, d) / self.eL2[prim[k]], 0.0, 1.0)
+            out[k] = P + t[:, None] * d
+        k = np.flatnonzero(kind == 2)
+        if len(k):
+            n = self.fn[prim[k]]
+            out[k] = c[k] - np.einsum("ij,ij->i", c[k] - self.fA[prim[k]], n)[:, None] * n
+        return out
+
+    def _drop(self, a, z, behind=False, track=False):
         """Best centre radius over the primitives listed for angle a, or with `behind`
         for a + 180 deg: those behind the axis, which a ball centred within r of the axis
-        can touch (the lists are the same, read half a turn on)."""
+        can touch (the lists are the same, read half a turn on).  Returns (best, kind,
+        primitive): with `track`, which primitive gave it (kind 0 vertex, 1 edge, 2
+        facet, -1 none), else None, None."""
         best = np.full(len(a), -np.inf)
+        win_kind = np.full(len(a), -1, np.int8) if track else None
+        win_prim = np.zeros(len(a), np.int64) if track else None
         sa, ca = np.sin(a), np.cos(a)
-        for kind, kernel in (("v", self._vertex), ("e", self._edge), ("f", self._facet)):
+        for code, (kind, kernel) in enumerate((("v", self._vertex), ("e", self._edge), ("f", self._facet))):
             cells = self.cells[kind]
             cid = cells.cell_of(a + np.pi if behind else a, z)
             cnt = cells.start[cid + 1] - cells.start[cid]
@@ -310,8 +339,12 @@ class DropCutter:
                 m = np.full(hi - lo, -np.inf)
                 nz = c > 0
                 m[nz] = np.maximum.reduceat(H, (np.cumsum(c) - c)[nz])
+                if track:
+                    won = (H == m[pt]) & (H > best[sl][pt])
+                    win_kind[lo + pt[won]] = code
+                    win_prim[lo + pt[won]] = prim[won]
                 best[sl] = np.maximum(best[sl], m)
-        return best
+        return best, win_kind, win_prim
 
     def tip_radius(self, a_deg, z, floor=-np.inf):
         """Cutter-tip radius (centre - r): what OpenCAMLib calls the CL point."""

@@ -194,11 +194,15 @@ def _at(p0, p1, n, seg, s):
     return p0[seg] + s[:, None] * (p1[seg] - p0[seg]), n[seg]
 
 
-def profile(swept, p0, p1, n, h=0.1, rounds=2, m=6):
+def profile(swept, p0, p1, n, h=0.1, rounds=2, m=6, project=None):
     """Material left along the normal at points every h mm on the pieces; each local
     maximum (a cusp) re-sampled `rounds` times on a grid m times finer around it, its
-    best value kept at the sample.  Returns (seg, s, P, N, left)."""
+    best value kept at the sample.  `project` (P, N) -> (P, N) moves the samples from
+    the mesh onto the design surface it stands for.  Returns (seg, s, P, N, left)."""
+    at = _at if project is None else (lambda *q: project(*_at(*q)))
     seg, s, (P, N) = sample_segments(p0, p1, n, h)
+    if project is not None:
+        P, N = project(P, N)
     t = swept.cast(P, N)
     L = np.linalg.norm(p1 - p0, axis=1)
     tt = np.where(np.isfinite(t), t, -np.inf)
@@ -214,7 +218,7 @@ def profile(swept, p0, p1, n, h=0.1, rounds=2, m=6):
         for _ in range(rounds):
             ss = np.clip(best_s[:, None] + ds[:, None] * grid[None, :], 0.0, 1.0)
             sg = np.repeat(seg[peak], len(grid))
-            Pq, Nq = _at(p0, p1, n, sg, ss.ravel())
+            Pq, Nq = at(p0, p1, n, sg, ss.ravel())
             tq = swept.cast(Pq, Nq).reshape(len(peak), -1)
             tq = np.where(np.isfinite(tq), tq, -np.inf)
             j = tq.argmax(1)
@@ -224,7 +228,7 @@ def profile(swept, p0, p1, n, h=0.1, rounds=2, m=6):
             ds = ds / m
         t[peak] = best_t
         s[peak] = best_s
-        P[peak], N[peak] = _at(p0, p1, n, seg[peak], best_s)
+        P[peak], N[peak] = at(p0, p1, n, seg[peak], best_s)
     return seg, s, P, N, t
 
 

@@ -1,7 +1,9 @@
 """Rotary stock-removal check: what the program leaves on the last, and where it digs in.
 
 FreeCAD's CAM simulators do not turn a rotary axis; this check is built for it.  Two
-measures, both normal to the design surface (the last's mesh in the part frame):
+measures, both normal to the design surface: the last's B-spline where the plan has it
+(`surface_part`: the mesh's samples are moved onto it, and distances are taken to it),
+else its mesh, in the part frame:
 
 - The material left and any cut below the surface, along the surface normal at points
   on `n_theta` meridians, against the swept volume of the ball (envelope.py: exact for
@@ -88,6 +90,7 @@ def path_gouge(toolpath, fractions=(0.125, 0.375, 0.625, 0.875), flag=1e-3, dist
     """Largest depth of the tool into the last over the finishing moves (see the module
     docstring), and where: (depth mm, (a, z, R) of the worst point, points checked)."""
     drop = toolpath.params.get("drop")
+    surface = toolpath.params.get("surface_part")
     pv, f = toolpath.params["mesh_part"]
     r = toolpath.tool.radius
     if drop is None:
@@ -108,8 +111,13 @@ def path_gouge(toolpath, fractions=(0.125, 0.375, 0.625, 0.875), flag=1e-3, dist
             ar = np.radians(a[hi])
             c = np.c_[R[hi] * np.sin(ar), R[hi] * np.cos(ar), z[hi]]
             dist = dist or MeshDistance(pv, f)
-            exact = r - dist(c, reach=r)
-            depth[hi] = np.maximum(exact, 0.0)
+            gap = dist(c, reach=r)
+            if surface is not None:
+                # to the design surface where its closest point is found (the mesh is
+                # only within its tolerance of it)
+                _, X, _, ok = surface.closest(c)
+                gap = np.where(ok, np.linalg.norm(c - X, axis=1), gap)
+            depth[hi] = np.maximum(r - gap, 0.0)
         k = int(np.argmax(depth))
         if depth[k] > worst:
             worst, where = float(depth[k]), (float(a[k]), float(z[k]), float(R[k]))
@@ -131,11 +139,14 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
     swept = SweptBall(*path_samples(toolpath.passes, step, ops), r)
     fn = face_normals(pv, f)
     dist = MeshDistance(pv, f)
+    surface = toolpath.params.get("surface_part")
+    tol = toolpath.params.get("mesh_tolerance") or 0.05
+    project = (lambda P, N: surface.onto(P, N, reach=2 * tol + 0.01)) if surface is not None else None
     theta = (np.arange(n_theta) + 0.5) * 360.0 / n_theta
     rows = []
     for j, th in enumerate(theta):
         p0, p1, nf = meridian_segments(pv, f, fn, th)
-        seg, s, P, N, left = profile(swept, p0, p1, nf, h=dz)
+        seg, s, P, N, left = profile(swept, p0, p1, nf, h=dz, project=project)
         L = np.linalg.norm(p1 - p0, axis=1)
         per = np.bincount(seg, minlength=len(L))
         width = L[seg] / np.maximum(per[seg] - 1, 1)            # arc length per sample

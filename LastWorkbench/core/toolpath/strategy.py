@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import InputError
 from .cutter import BallCutter, flat_scallop, stepover_for_scallop
 from .droptool import DropCutter, check_mesh, stub_centre_radius
+from .surface_drop import SurfaceDrop
 
 RAPID, FEED = 0, 1
 
@@ -165,8 +166,11 @@ class ProtectedShape:
     are cylinders about the axis from `length` beyond each end to where the axis enters
     the last."""
 
-    def __init__(self, v, f, radius, stubs, allowance=0.0):
+    def __init__(self, v, f, radius, stubs, allowance=0.0, surface=None, mesh_tolerance=None):
         self.drop = DropCutter(v, f, radius + allowance, axis=(0.0, 0.0))
+        if surface is not None:
+            # the cutter locations finished on the B-spline (surface_drop.py)
+            self.drop = SurfaceDrop(self.drop, surface, mesh_tolerance)
         self.r = radius
         self.allowance = allowance
         zmin, zmax = float(v[:, 2].min()), float(v[:, 2].max())
@@ -190,24 +194,60 @@ class ProtectedShape:
 
 # -- finishing --------------------------------------------------------------------------
 
-def allowed_pitch(shape, radius, scallop, a_grid, z_grid):
-    """Axial pitch that keeps the cusp at `scallop` at each (angle, z) of a coarse grid:
-    curvature of the ball-centre meridian R(z) by finite differences, the exact cusp
-    relation on it, the arc converted to an axial step by the meridian's slope."""
-    A, Z = np.meshgrid(a_grid, z_grid, indexing="ij")
-    R = shape.centre_radius(A, Z)
-    dz = z_grid[1] - z_grid[0]
-    R1 = np.gradient(R, dz, axis=1)
-    R2 = np.gradient(R1, dz, axis=1)
+def allowed_pitch(shape, radius, scallop, a_grid, z_grid, R=None):
+    """Axial pitch that keeps the cusp at `scallop` at each (angle, z) of a grid (z may
+    be uneven): curvature of the ball-centre meridian R(z) by finite differences, the
+    exact cusp relation on it, the arc converted to an axial step by the meridian's
+    slope.  `R`: the centre radii on the grid, if already known."""
+    if R is None:
+        A, Z = np.meshgrid(a_grid, z_grid, indexing="ij")
+        R = shape.centre_radius(A, Z)
+    R1 = np.gradient(R, z_grid, axis=1)
+    R2 = np.gradient(R1, z_grid, axis=1)
     slope2 = 1.0 + R1 ** 2
     kappa = -R2 / slope2 ** 1.5            # > 0 where the meridian bulges out (convex)
     arc = stepover_for_scallop(radius, scallop, kappa)
     return arc / np.sqrt(slope2), R
 
 
+def pitch_grid(shape, a_grid, z_lo, z_hi, dz=0.5, fine=0.05, steep=0.5, pad=2):
+    """The (angle, z) grid of allowed_pitch and its centre radii: every `dz` mm, and
+    every `fine` mm where some meridian is steeper than `steep` (plus `pad` cells each
+    side).  Near the heel and toe tips the centre meridian turns across the axis within
+    a millimetre; a 0.5 mm grid smooths that bend away and the turns there come too
+    far apart (0.11 mm scallop for a 0.05 mm target on a test capsule's tip)."""
+    z = np.linspace(z_lo, z_hi, max(int(np.ceil((z_hi - z_lo) / dz)), 2) + 1)
+    A, Z = np.meshgrid(a_grid, z, indexing="ij")
+    R = shape.centre_radius(A, Z)
+    hot = (np.abs(np.diff(R, axis=1)) > steep * np.diff(z)).any(axis=0)
+    if pad and hot.any():
+        from scipy.ndimage import binary_dilation
+        hot = binary_dilation(hot, iterations=pad)
+    cells = np.flatnonzero(hot)
+    if not len(cells):
+        return z, R
+    k = max(int(np.ceil((z[1] - z[0]) / fine)), 1)
+    extra = (z[cells, None] + (z[cells + 1] - z[cells])[:, None] * (np.arange(1, k) / k)).ravel()
+    A2, Z2 = np.meshgrid(a_grid, extra, indexing="ij")
+    zz = np.r_[z, extra]
+    order = np.argsort(zz, kind="stable")
+    return zz[order], np.concatenate([R, shape.centre_radius(A2, Z2)], axis=1)[:, order]
+
+
+def _window_min(P, z, half):
+    """Least of P (angles x z) over z within `half` mm of each node (z sorted, uneven)."""
+    lo = np.searchsorted(z, z - half - 1e-9, side="left")
+    hi = np.searchsorted(z, z + half + 1e-9, side="right")
+    out = P.copy()
+    for k in range(1, int((hi - lo).max())):
+        j = np.minimum(lo + k, hi - 1)
+        out = np.minimum(out, P[:, j])
+    return out
+
+
 def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0.004,
                     leave_tol=None, a_start=0.0, min_pitch_fraction=0.02, max_refine=8,
-                    cusp_share=0.85):
+                    cusp_share=0.85, grid_dz=0.5):
     """The finishing helix: (a, z, R) arrays and the pitch between turns.
 
     The scallop budget is shared: the moves along the helix may stand off the true
@@ -229,15 +269,14 @@ def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0
     z_lo, z_hi = z_range
     da = 5.0
     a_grid = np.arange(0.0, 360.0, da)
-    z_grid = np.linspace(z_lo, z_hi, max(int(np.ceil((z_hi - z_lo) / 0.5)), 2) + 1)
-    P, _ = allowed_pitch(shape, radius, scallop, a_grid, z_grid)
+    z_grid, Rg = pitch_grid(shape, a_grid, z_lo, z_hi, dz=grid_dz)
+    P, _ = allowed_pitch(shape, radius, scallop, a_grid, z_grid, Rg)
     P = np.clip(P, min_pitch_fraction * flat, 3.0 * flat)
     from scipy.ndimage import minimum_filter1d
-    dzg = z_grid[1] - z_grid[0]
-    P = minimum_filter1d(P, size=2 * max(int(np.ceil(flat / dzg)), 1) + 1, axis=1, mode="nearest")
+    P = _window_min(P, z_grid, flat)
     P = minimum_filter1d(P, size=3, axis=0, mode="wrap")
     inv = (1.0 / P).max(axis=0)
-    u = np.r_[0.0, np.cumsum(0.5 * (inv[1:] + inv[:-1]) * dzg)]
+    u = np.r_[0.0, np.cumsum(0.5 * (inv[1:] + inv[:-1]) * np.diff(z_grid))]
     N = max(int(np.ceil(u[-1])), 1)
     n = max(int(round(360.0 / angle_step)), 8)
     t = np.arange(N * n + 1) / n                         # turns done
@@ -348,9 +387,11 @@ def roughing_passes(rough_shape, radius, z_range, blank_radius, stepdown, scallo
 # -- everything -------------------------------------------------------------------------
 
 def plan(vertices, faces, tool_diameter, scallop, machine, frame_axis=None, roughing=True,
-         progress=None):
+         progress=None, surface=None, mesh_tolerance=0.05):
     """Roughing + finishing for a last mesh (canonical frame, mm) on `machine` (a dict
-    from post.load_machine)."""
+    from post.load_machine).  With `surface` (surface.Surface, canonical frame: the
+    last's B-spline, of which the mesh is a tessellation within `mesh_tolerance`) the
+    finishing cutter locations are on the surface itself, not on the mesh."""
     if not np.isfinite(scallop) or scallop <= 0:
         raise InputError("scallop", f"target scallop height must be > 0 mm (got {scallop})")
     tool = BallCutter(float(tool_diameter))
@@ -361,7 +402,10 @@ def plan(vertices, faces, tool_diameter, scallop, machine, frame_axis=None, roug
     frame = part_frame(v, f, axis=frame_axis or machine.get("axis"))
     pv = to_part(v, frame)
     stubs = machine.get("clamp_stubs", {})
-    shape = ProtectedShape(pv, f, r, stubs)
+    part_surface = None
+    if surface is not None:
+        part_surface = surface.transformed(frame["rotation"], frame["origin"])
+    shape = ProtectedShape(pv, f, r, stubs, surface=part_surface, mesh_tolerance=mesh_tolerance)
     rho_max = float(np.hypot(pv[:, 0], pv[:, 1]).max())
     blank = machine.get("blank", {}) or {}
     blank_radius = float(blank.get("radius") or (rho_max + blank.get("margin", 3.0)))
@@ -404,4 +448,5 @@ def plan(vertices, faces, tool_diameter, scallop, machine, frame_axis=None, roug
                     limits={"z_range": list(shape.z_range), "last_z": [shape.zmin, shape.zmax],
                             "stubs": [list(s) for s in shape.stubs], "blank_radius": blank_radius},
                     params={"scallop": scallop, "plunge_feed": float(feeds.get("plunge", 500.0)),
-                            "mesh_part": (pv, f), "shape": shape, "drop": shape.drop})
+                            "mesh_part": (pv, f), "shape": shape, "drop": shape.drop,
+                            "surface_part": part_surface, "mesh_tolerance": mesh_tolerance})

@@ -19,63 +19,11 @@ Why by hand: scipy evaluates the B-spline bases (BSpline.design_matrix) but has 
 surface mesher; OCCT's is the one that sags.
 """
 import numpy as np
-from scipy.interpolate import BSpline
 
 from ..errors import InputError
+from .surface import Surface  # noqa: F401  (the surface it meshes; imported from here too)
 
 _L = 20                      # lattice depth: a base cell splits at most 2^(L-1) times
-
-
-class Surface:
-    """A non-rational tensor B-spline surface, periodic in u (around), clamped in v."""
-
-    def __init__(self, poles, u_knots, u_mults, v_knots, v_mults, u_degree=3, v_degree=3):
-        P = np.asarray(poles, float)
-        if P.ndim != 3 or P.shape[2] != 3:
-            raise InputError("surface", f"poles must be (nu, nv, 3), got {P.shape}")
-        uk, um = np.asarray(u_knots, float), np.asarray(u_mults, int)
-        vk, vm = np.asarray(v_knots, float), np.asarray(v_mults, int)
-        self.du, self.dv = int(u_degree), int(v_degree)
-        nu, nv = P.shape[:2]
-        if np.any(um != 1) or len(uk) != nu + 1:
-            raise InputError("surface", "u must be periodic with simple knots (one per pole, plus the period's end)")
-        tv = np.repeat(vk, vm)
-        if len(tv) != nv + self.dv + 1:
-            raise InputError("surface", "v knots and poles do not match (clamped: poles + degree + 1 knots)")
-        per = uk[-1] - uk[0]
-        self.tu = np.r_[uk[-1 - self.du:-1] - per, uk, uk[1:1 + self.du] + per]
-        self.tv = tv
-        self.P = np.concatenate([P, P[:self.du]], axis=0)     # wrapped in u
-        self.nu = nu
-        self.u_knots, self.v_knots = uk, vk
-        self.u_range = (float(uk[0]), float(uk[-1]))
-        self.v_range = (float(vk[0]), float(vk[-1]))
-        ends = P[:, [0, -1], :]
-        spread = np.linalg.norm(ends - ends.mean(axis=0, keepdims=True), axis=2).max(axis=0)
-        self.closed_ends = tuple(bool(x < 1e-7) for x in spread)    # (v start, v end)
-
-    @classmethod
-    def from_skin_net(cls, net):
-        """core.skin.SkinNet: poles (nv, nu, 3), periodic uniform u, clamped v."""
-        return cls(np.transpose(net.poles, (1, 0, 2)), net.u_knots, np.ones(len(net.u_knots), int),
-                   net.v_knots, net.v_mults, net.degree_u, net.degree_v)
-
-    def __call__(self, u, v, chunk=200_000):
-        u = np.asarray(u, float).ravel()
-        v = np.asarray(v, float).ravel()
-        out = np.empty((len(u), 3))
-        u0, u1 = self.u_range
-        for lo in range(0, len(u), chunk):
-            uu = u0 + np.mod(u[lo:lo + chunk] - u0, u1 - u0)
-            vv = np.clip(v[lo:lo + chunk], *self.v_range)
-            bu = BSpline.design_matrix(uu, self.tu, self.du)
-            bv = BSpline.design_matrix(vv, self.tv, self.dv)
-            m = len(uu)
-            wu, iu = bu.data.reshape(m, -1), bu.indices.reshape(m, -1)
-            wv, iv = bv.data.reshape(m, -1), bv.indices.reshape(m, -1)
-            G = self.P[iu[:, :, None], iv[:, None, :]]              # (m, du+1, dv+1, 3)
-            out[lo:lo + chunk] = np.einsum("ma,mb,mabk->mk", wu, wv, G)
-        return out
 
 
 class _Lattice:

@@ -1,0 +1,133 @@
+"""Radial drop-cutter of a ball on the last's B-spline surface itself.
+
+The mesh drop-cutter (droptool.py) is exact for the mesh, and the mesh is within its
+tolerance of the surface: on a convex last every facet chord lies inside the surface, so
+a ball resting on the mesh sits up to that tolerance too deep (0.054 mm gouge on a
+0.05 mm mesh, against a 0.01 mm bound), and the facet kinks fold the cutter-location
+surface, which the planner's chord check then chases with extra points.
+
+Here the mesh drop gives the contact's neighbourhood and the cutter location is
+finished on the surface: the ball centre c = R u(a) + z Z, its foot point S(u, v) on
+the surface (Newton on the squared distance), and R moved along the ray until
+|c - S| = r (dR = (r - |c - S|) / (n . u(a)), n the unit normal from S to c; the
+envelope theorem makes that exact to first order).  Both converge quadratically, a few
+steps from the mesh's answer.
+
+Each location is sought from two starts: the surface nearest the mesh's contact point
+(droptool's `contact`), and the surface nearest the ball's centre.  A start counts where
+its search settled inside the surface's v range, with the contact normal facing the
+ray, and within `window` of the mesh's location along that normal (the mesh is within
+its tolerance of the surface, so a single contact cannot be further off).  The location
+is the larger of the two (each settled start is a contact the ball cannot go below).
+Within `pole_margin` of a collapsed end row (the heel point, the toe tip) a location
+is never taken below the mesh's: there a last's skin can be wavy at the scale of the
+ball, with contacts on ridges 1-2 mm apart that no start reliably finds (a plan on a
+real last cut 0.15 mm into its heel cap with the surface's lower locations there); a
+raise (the mesh's chords sag inside) is still taken.  `stats` counts the locations
+taken from the surface and those where the mesh's stood.
+
+Why by hand: no library drops a cutter on a B-spline surface.
+"""
+import numpy as np
+
+
+class SurfaceDrop:
+    """The DropCutter interface (centre_radius, tip_radius, r, axis) on the surface."""
+
+    def __init__(self, mesh_drop, surface, mesh_tolerance, iterations=40, facing=0.01, pole_margin=10.0):
+        if tuple(mesh_drop.axis) != (0.0, 0.0):
+            raise ValueError("the surface drop works in the part frame (axis at the origin)")
+        self.mesh = mesh_drop
+        self.surface = surface
+        self.r = mesh_drop.r
+        self.axis = mesh_drop.axis
+        self.window = 2.0 * float(mesh_tolerance) + 0.01
+        self.iterations = int(iterations)
+        self.facing = float(facing)       # least cosine of the contact normal to the ray
+        self.stats = {"on_surface": 0, "from_mesh": 0}
+        # the collapsed end rows (heel point, toe tip): the mesh's locations stand there
+        self.poles = [surface(np.r_[0.0], np.r_[surface.v_range[k]])[0]
+                      for k in (0, 1) if surface.closed_ends[k]]
+        self.pole_margin = float(pole_margin)
+
+    def centre_radius(self, a_deg, z, floor=-np.inf):
+        a_deg, z = np.broadcast_arrays(np.asarray(a_deg, float), np.asarray(z, float))
+        shape = a_deg.shape
+        R, touch = self.mesh.centre_radius(a_deg.ravel(), z.ravel(), contact=True)
+        hit = np.flatnonzero(np.isfinite(R))
+        if len(hit):
+            R[hit] = self.finish(a_deg.ravel()[hit], z.ravel()[hit], R[hit], touch[hit])
+        return np.maximum(R, floor).reshape(shape)
+
+    def tip_radius(self, a_deg, z, floor=-np.inf):
+        return self.centre_radius(a_deg, z, floor) - self.r
+
+    def finish(self, a_deg, z, R0, touch, chunk=100_000):
+        """Cutter locations on the surface from the mesh's R0 and the points `touch` where
+        the mesh ball touches (see the module docstring)."""
+        out = np.empty(len(R0))
+        for lo in range(0, len(R0), chunk):
+            sl = slice(lo, lo + chunk)
+            out[sl] = self._finish(np.radians(a_deg[sl]), z[sl], R0[sl], touch[sl])
+        return out
+
+    def _finish(self, a, z, R0, touch):
+        """Each location is sought from two starts: the surface near the mesh's contact,
+        and the surface nearest the ball's centre.  A last's heel near its collapsed pole
+        row is wavy at the scale of the ball, with two local contacts 1-2 mm apart; each
+        start that settles is a contact the ball cannot go below, so the larger wins."""
+        S = self.surface
+        tree, suv = S.seeds()
+        ex, ey = np.sin(a), np.cos(a)
+        i_touch = tree.query(np.where(np.isfinite(touch), touch, 0.0))[1]
+        i_centre = tree.query(np.c_[R0 * ex, R0 * ey, z])[1]
+        two = np.flatnonzero(i_centre != i_touch)
+        idx = np.r_[np.arange(len(R0)), two]
+        R, good = self._settle(ex[idx], ey[idx], z[idx], R0[idx], suv[np.r_[i_touch, i_centre[two]]])
+        R = np.where(good, R, -np.inf)
+        best = R[:len(R0)].copy()
+        np.maximum.at(best, two, R[len(R0):])
+        ok = np.isfinite(best)
+        self.stats["on_surface"] += int(ok.sum())
+        self.stats["from_mesh"] += int((~ok).sum())
+        return np.where(ok, best, R0)
+
+    def _settle(self, ex, ey, z, R0, uv):
+        """Joint Newton on the foot point (u, v) and the radius R; (R, settled)."""
+        S = self.surface
+        r = self.r
+        R = R0.copy()
+        u, v = uv[:, 0].copy(), uv[:, 1].copy()
+        done = np.zeros(len(R), bool)
+        facing = np.zeros(len(R), bool)
+        gap = np.zeros(len(R))
+        foot = np.zeros((len(R), 3))
+        act = np.arange(len(R))
+        for _ in range(self.iterations):
+            if not len(act):
+                break
+            c = np.c_[R[act] * ex[act], R[act] * ey[act], z[act]]
+            u[act], v[act], X, tan = S.foot_step(u[act], v[act], c)
+            d = c - X
+            dist = np.linalg.norm(d, axis=1)
+            ne = (d[:, 0] * ex[act] + d[:, 1] * ey[act]) / np.maximum(dist, 1e-300)
+            # R follows only once the foot point has settled: a foot still on its way
+            # while the ball moves can slide into the next hollow of a wavy surface
+            move = (tan < 1e-6) & (ne > self.facing)
+            dR = np.where(move, (r - dist) / np.where(move, ne, 1.0), 0.0)
+            # the window is along the normal: where the ray grazes the surface (ne small)
+            # a normal offset of the mesh is a long way along the ray
+            lim = self.window / np.maximum(ne, 0.05)
+            R[act] += np.clip(dR, -lim, lim)
+            conv = (tan < 1e-7) & (np.abs(r - dist) < 1e-7) & (ne > self.facing)
+            done[act[conv]] = True
+            facing[act] = ne > self.facing
+            gap[act] = np.abs(R[act] - R0[act]) * np.maximum(ne, 0.05)
+            foot[act] = X
+            act = act[~conv]
+        inside = (v > S.v_range[0]) & (v < S.v_range[1])
+        good = done & inside & facing & (gap <= self.window) & np.isfinite(R)
+        near = np.zeros(len(R), bool)
+        for pole in self.poles:
+            near |= np.linalg.norm(foot - pole, axis=1) <= self.pole_margin
+        return np.where(near, np.maximum(R, R0), R), good

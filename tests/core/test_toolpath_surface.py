@@ -1,0 +1,141 @@
+"""The last's B-spline surface: derivatives, closest points, and the drop-cutter finished
+on it.  A ball resting on a mesh sits up to the facet sag too deep in a convex last
+(0.054 mm on a real last's 0.05 mm mesh); on the surface it must not."""
+import numpy as np
+import pytest
+from scipy.interpolate import BSpline
+
+from LastWorkbench.core.toolpath.droptool import DropCutter
+from LastWorkbench.core.toolpath.post import load_machine
+from LastWorkbench.core.toolpath.stock import simulate
+from LastWorkbench.core.toolpath.strategy import plan, to_part
+from LastWorkbench.core.toolpath.surface import basis_derivatives
+from LastWorkbench.core.toolpath.surface_drop import SurfaceDrop
+from LastWorkbench.core.toolpath.tessellate import tessellate
+from tests.core.toolpath_meshes import capsule_surface
+
+
+def test_basis_derivatives_match_scipy():
+    rng = np.random.default_rng(1)
+    k = 3
+    t = np.r_[[0.0] * 4, np.sort(rng.random(7)) * 10, [10.0] * 4]
+    x = rng.random(500) * 10
+    span, D = basis_derivatives(t, k, x, 2)
+    n = len(t) - k - 1
+    for d in range(3):
+        for i in range(n):
+            c = np.zeros(n)
+            c[i] = 1.0
+            b = BSpline(t, c, k)
+            ref = b.derivative(d)(x) if d else b(x)
+            j = i - (span - k)
+            mine = np.where((j >= 0) & (j <= k), D[np.arange(len(x)), d, np.clip(j, 0, k)], 0.0)
+            assert np.abs(mine - ref).max() < 1e-9 * max(1.0, np.abs(ref).max())
+
+
+def test_derivatives_match_finite_differences():
+    S = capsule_surface()
+    rng = np.random.default_rng(2)
+    u, v = rng.random(400), rng.uniform(S.v_range[0] + 1, S.v_range[1] - 1, 400)
+    X, Xu, Xv, Xuu, Xuv, Xvv = S.derivatives(u, v)
+    assert np.abs(X - S(u, v)).max() < 1e-12
+    h = 1e-5
+    d1 = lambda i, du, dv: S.derivatives(u + du, v + dv)[i]   # noqa: E731
+    for got, i, du, dv in ((Xu, 0, h, 0), (Xv, 0, 0, h), (Xuu, 1, h, 0), (Xuv, 1, 0, h), (Xvv, 2, 0, h)):
+        fd = (d1(i, du, dv) - d1(i, -du, -dv)) / (2 * h)
+        assert np.abs(got - fd).max() < 1e-5 * max(1.0, np.abs(got).max())
+
+
+def test_closest_point_is_the_foot_of_the_normal():
+    S = capsule_surface()
+    rng = np.random.default_rng(3)
+    u, v = rng.random(2000), rng.uniform(S.v_range[0] + 8, S.v_range[1] - 8, 2000)
+    X, Xu, Xv = S.derivatives(u, v)[:3]
+    n = np.cross(Xu, Xv)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n *= np.sign(np.einsum("ij,ij->i", n, np.c_[X[:, :2], np.zeros(len(X))]))[:, None]   # outward
+    P = X + 2.0 * n
+    uv, F, N, ok = S.closest(P)
+    assert ok.mean() > 0.999
+    assert np.linalg.norm(F[ok] - X[ok], axis=1).max() < 1e-7
+    assert np.abs(np.linalg.norm(P - F, axis=1)[ok] - 2.0).max() < 1e-9
+    # moved back onto the surface from points on a mesh of it, normals outward
+    v_, f_, _ = tessellate(S, 0.1)
+    tri = v_[f_[:500]]
+    c = tri.mean(1)
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    Q, NQ = S.onto(c, fn)
+    uvq = S.closest(Q)[0]
+    assert np.linalg.norm(S(uvq[:, 0], uvq[:, 1]) - Q, axis=1).max() < 1e-6
+    assert np.linalg.norm(Q - c, axis=1).max() <= 0.1 * 1.01
+    assert np.einsum("ij,ij->i", NQ, fn).min() > 0.9
+
+
+def test_transformed_surface_is_the_moved_surface():
+    S = capsule_surface()
+    th = np.radians(7.0)
+    rot = np.array([[1, 0, 0], [0, np.cos(th), -np.sin(th)], [0, np.sin(th), np.cos(th)]])
+    origin = np.array([1.0, -2.0, 3.0])
+    T = S.transformed(rot, origin)
+    u, v = np.linspace(0, 1, 50), np.linspace(*S.v_range, 50)
+    assert np.abs(T(u, v) - (S(u, v) - origin) @ rot.T).max() < 1e-12
+
+
+@pytest.fixture(scope="module")
+def capsule_drops():
+    S = capsule_surface()
+    coarse = tessellate(S, 0.1)[:2]
+    fine = tessellate(S, 0.003)[:2]
+    r = 3.0
+    md = DropCutter(*coarse, r, axis=(0.0, 0.0))
+    return S, md, DropCutter(*fine, r, axis=(0.0, 0.0)), SurfaceDrop(md, S, 0.1)
+
+
+def test_surface_drop_agrees_with_a_fine_mesh_where_the_coarse_mesh_does_not(capsule_drops):
+    S, coarse, fine, on_surface = capsule_drops
+    a, z = np.meshgrid(np.arange(0.0, 360.0, 2.5), np.linspace(-10.0, 70.0, 161), indexing="ij")
+    ref = fine.centre_radius(a, z)
+    err_mesh = coarse.centre_radius(a, z) - ref
+    err_surf = on_surface.centre_radius(a, z) - ref
+    ok = np.isfinite(ref)
+    # the coarse mesh is off by most of its tolerance (the drop sits in the chords' sag),
+    # the surface drop by no more than the fine mesh's own tolerance
+    assert np.abs(err_mesh[ok]).max() > 0.03
+    assert np.abs(err_surf[ok]).max() <= 0.004
+    assert on_surface.stats["on_surface"] > 0.95 * ok.sum()
+
+
+def _true_gouge(tp, S):
+    """Deepest cut into the surface S (part frame) at the ends and middle of every
+    finishing move, by the exact distance from the ball centre to the surface."""
+    r = tp.tool.radius
+    p = [p for p in tp.passes if p.op == "finish"][0]
+    w = np.array([0.0, 0.5])
+    a = np.radians((p.a[:-1, None] + w * np.diff(p.a)[:, None]).ravel())
+    z = (p.z[:-1, None] + w * np.diff(p.z)[:, None]).ravel()
+    R = (p.R[:-1, None] + w * np.diff(p.R)[:, None]).ravel()
+    c = np.c_[R * np.sin(a), R * np.cos(a), z]
+    _, X, _, ok = S.closest(c)
+    return float((r - np.linalg.norm(c - X, axis=1))[ok].max())
+
+
+def test_finishing_on_the_surface_does_not_gouge_it():
+    S = capsule_surface()
+    v, f, _ = tessellate(S, 0.1)
+    machine = load_machine("linuxcnc")
+    on_mesh = plan(v, f, 6.0, 0.05, machine, roughing=False)
+    on_surf = plan(v, f, 6.0, 0.05, machine, roughing=False, surface=S, mesh_tolerance=0.1)
+    frame = {k: np.asarray(on_surf.frame[k]) for k in ("rotation", "origin")}
+    SP = S.transformed(frame["rotation"], frame["origin"])
+    assert np.abs(to_part(S(np.r_[0.3], np.r_[20.0]), frame) - SP(np.r_[0.3], np.r_[20.0])).max() < 1e-9
+    assert _true_gouge(on_mesh, SP) > 0.03          # resting on the chords
+    assert _true_gouge(on_surf, SP) <= 0.01
+    sim, _, _ = simulate(on_surf, machine, n_theta=12, dz=0.2)
+    assert sim["max_gouge_mm"] <= 0.01
+    # the scallop as planned, measured on the surface, the end tips included (where the
+    # centre meridian turns across the axis within a millimetre: 0.106 mm before the
+    # pitch grid was refined there)
+    assert sim["max_scallop_mm"] <= 0.05 * 1.1
+    # and with fewer cutter locations: the facet kinks are gone from what the planner sees
+    assert on_surf.n_cutter_locations < 0.5 * on_mesh.n_cutter_locations
