@@ -21,7 +21,6 @@ surface mesher; OCCT's is the one that sags.
 import numpy as np
 
 from ..errors import InputError
-from .surface import Surface  # noqa: F401  (the surface it meshes; imported from here too)
 
 _L = 20                      # lattice depth: a base cell splits at most 2^(L-1) times
 
