@@ -174,7 +174,8 @@ def run_job(job):
     if tp and not toolpath_done(out):
         argv = ["toolpath", "--last", os.path.join(out, "last.step"),
                 "--tool-diameter", str(tp["tool_diameter"]), "--scallop", str(tp["scallop"]),
-                "--post", tp["post"], "--out", os.path.join(out, "last.ngc")]
+                "--post", tp["post"], "--out", os.path.join(out, "last.ngc"),
+                "--jobs", "1"]          # the batch's workers already use the cores
         status, error, dt = _run_cli(argv, job["timeout"])
         row["time_toolpath_s"] = round(dt, 2)
         if status != "ok":

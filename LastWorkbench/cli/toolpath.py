@@ -33,6 +33,11 @@ def _check(args):
         raise InputError("--sim-angles", f"must be >= 1 (got {args.sim_angles})")
     if not (args.sim_dz > 0):
         raise InputError("--sim-dz", f"must be > 0 mm (got {args.sim_dz:g})")
+    if args.jobs is None:
+        from LastWorkbench.core.toolpath.parallel import default_workers
+        args.jobs = default_workers()
+    if not (args.jobs >= 1):
+        raise InputError("--jobs", f"must be >= 1 (got {args.jobs})")
     if not (args.mesh_tolerance > 0):
         raise InputError("--mesh-tolerance", f"must be > 0 mm (got {args.mesh_tolerance:g})")
     from LastWorkbench.core.toolpath.post import load_machine
@@ -71,7 +76,7 @@ def run(vertices, faces, args, machine, progress=None, surface=None):
     from LastWorkbench.core.toolpath.strategy import plan
     tp = plan(vertices, faces, args.tool_diameter, args.scallop, machine,
               roughing=not args.no_roughing, progress=progress, surface=surface,
-              mesh_tolerance=args.mesh_tolerance)
+              mesh_tolerance=args.mesh_tolerance, workers=args.jobs)
     text = gcode(tp, machine)
     return tp, text, simulate
 
@@ -126,7 +131,8 @@ def summary(tp, machine, sim, args, n_triangles):
         "cycle_time_s": sim["cycle_time_s"],
         "gouge": {"on_meridians_mm": sim["max_gouge_on_meridians_mm"],
                   "along_the_path_mm": sim["max_gouge_on_path_mm"],
-                  "worst_at_a_z_R": sim["gouge_path_worst_at"]},
+                  "worst_at_a_z_R": sim["gouge_path_worst_at"],
+                  "meridian_worst_at_theta_z": sim["gouge_meridian_worst_at"]},
         "machined_fraction": sim["machined_fraction"],
         "not_machined": sim["not_machined"],
         "left_by_design": left_by_design(machine, sim),
@@ -167,6 +173,8 @@ def register(sub):
     p.add_argument("--mesh-tolerance", type=float, default=0.05,
                    help="STEP tessellation: largest distance of a facet from the surface, mm")
     p.add_argument("--no-roughing", action="store_true", help="finishing only")
+    p.add_argument("--jobs", type=int, help="worker processes for the cutter locations "
+                                            "(default: the cores this process may use)")
     p.add_argument("--sim-angles", type=int, default=36, help="meridians of the stock simulation")
     p.add_argument("--sim-dz", type=float, default=0.1,
                    help="spacing of the simulation's surface samples along each meridian, mm")

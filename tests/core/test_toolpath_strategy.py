@@ -102,6 +102,32 @@ def test_no_dig_where_the_contact_jumps():
     assert n > 3 * len(fin.a) and depth <= 0.01
 
 
+def test_path_gouge_deepest_first_finds_the_exhaustive_maximum():
+    """The path check takes exact distances deepest first and stops once R* - R (a bound
+    on the depth) is below the deepest cut found: it must report what the exact distance
+    at every flagged point gives.  A plan with dents pushed into it at random moves."""
+    from LastWorkbench.core.toolpath.envelope import MeshDistance
+    v, f = spheroid()
+    m = machine(angle_step_deg=6.0)
+    tp = plan(v, f, 6.0, 0.2, m, roughing=False)
+    fin = tp.passes[-1]
+    rng = np.random.default_rng(3)
+    dent = rng.choice(np.flatnonzero((fin.z > -15) & (fin.z < 15)), 40, replace=False)
+    fin.R[dent] -= rng.uniform(0.005, 0.08, len(dent))
+    depth, where, n = path_gouge(tp, chunk=7)
+    # exhaustive: the exact ball-to-mesh distance at every point inside every move
+    pv, ff = tp.params["mesh_part"]
+    w = np.array([0.125, 0.375, 0.625, 0.875])[None, :]
+    a = np.radians((fin.a[:-1, None] + w * np.diff(fin.a)[:, None]).ravel())
+    z = (fin.z[:-1, None] + w * np.diff(fin.z)[:, None]).ravel()
+    R = (fin.R[:-1, None] + w * np.diff(fin.R)[:, None]).ravel()
+    gap = MeshDistance(pv, ff)(np.c_[R * np.sin(a), R * np.cos(a), z], reach=3.0)
+    exhaustive = float(np.maximum(3.0 - gap, 0.0).max())
+    assert exhaustive > 0.02                      # the dents do cut in
+    assert abs(depth - exhaustive) < 1e-9
+    assert n == len(a)
+
+
 def test_roughing_stepdown_allowance_and_stubs():
     z = np.linspace(0, 30, 4)
     v, f = revolution(np.full(4, 20.0), z, m=120)

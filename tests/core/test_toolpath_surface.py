@@ -139,3 +139,25 @@ def test_finishing_on_the_surface_does_not_gouge_it():
     assert sim["max_scallop_mm"] <= 0.05 * 1.1
     # and with fewer cutter locations: the facet kinks are gone from what the planner sees
     assert on_surf.n_cutter_locations < 0.5 * on_mesh.n_cutter_locations
+
+
+def test_parallel_drop_gives_the_same_cutter_locations_and_counts(capsule_drops):
+    """Worker processes (forked, parallel.py) return exactly what one process does, in
+    the same order, and the surface drop's counters add up over the workers."""
+    from LastWorkbench.core.toolpath.parallel import ParallelDrop
+    S, md, _, _ = capsule_drops
+    a, z = np.meshgrid(np.arange(0.0, 360.0, 3.0), np.linspace(-8.0, 68.0, 120), indexing="ij")
+    serial = SurfaceDrop(md, S, 0.1)
+    ref = serial.centre_radius(a, z, floor=3.0)
+    par = ParallelDrop(SurfaceDrop(md, S, 0.1), workers=2, min_batch=100)
+    try:
+        assert par._pool is not None
+        got = par.centre_radius(a, z, floor=3.0)
+        assert got.shape == a.shape
+        assert np.array_equal(got, ref)
+        assert par.stats == serial.stats
+        small = par.centre_radius(a[:2, :3], z[:2, :3], floor=3.0)      # below min_batch: in-process
+        assert np.array_equal(small, ref[:2, :3])
+    finally:
+        par.close()
+    assert par._pool is None

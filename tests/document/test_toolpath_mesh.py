@@ -92,3 +92,45 @@ def test_cutter_locations_on_a_real_last_are_on_its_surface(standard_last):
     assert -e_surf.min() <= 0.012
     assert np.quantile(np.abs(e_surf), 0.99) <= 0.01        # above it: the fine mesh sags too
     assert on_surface.stats["on_surface"] > 0.97 * np.isfinite(coarse).sum()
+
+
+def test_custom_last_heel_is_not_cut_into(customize_memo):
+    """The sample foot's custom running last has a wavy heel near its heel point: under
+    a 10 mm ball two ridges 1-2 mm apart, and searches started from the mesh's contact
+    settled on the lower one, 0.016-0.020 mm into the last at the bottom of the heel
+    (the ball centre 2.5-5 mm beyond the heel point).  Against a dense sampling of the
+    surface the ball there, and at random points round both ends, is at most 0.01 mm in."""
+    from scipy.spatial import cKDTree
+    from LastWorkbench.core.customize import customize
+    from LastWorkbench.core.scanio import read_scan
+    from LastWorkbench.core.toolpath.droptool import DropCutter
+    from LastWorkbench.core.toolpath.strategy import part_frame, to_part
+    from LastWorkbench.core.toolpath.surface import Surface
+    from LastWorkbench.core.toolpath.surface_drop import SurfaceDrop
+    from LastWorkbench.core.toolpath.tessellate import tessellate
+    from ..conftest import SAMPLES
+    res = customize(read_scan(os.path.join(SAMPLES, "foot_right.stl")), "running")
+    S = Surface.from_skin_net(res.net)
+    v, f, _ = tessellate(S, 0.05)
+    frame = part_frame(v, f)
+    pv = to_part(v, frame)
+    SP = S.transformed(frame["rotation"], frame["origin"])
+    r = 5.0
+    drop = SurfaceDrop(DropCutter(pv, f, r, axis=(0.0, 0.0)), SP, 0.05)
+    rng = np.random.default_rng(0)
+    v0, v1 = SP.v_range
+    z_end = float(pv[:, 2].max())
+    # the bottom of the heel, where it cut in, on a grid; random points round each end
+    A, Z = np.meshgrid(np.arange(160.0, 215.0, 0.5), np.arange(-5.0, -2.4, 0.1), indexing="ij")
+    ends = [(np.r_[A.ravel(), rng.uniform(0, 360, 2000)], np.r_[Z.ravel(), rng.uniform(-r, 8.0, 2000)],
+             (v0, v0 + 0.1 * (v1 - v0))),
+            (rng.uniform(0, 360, 2000), rng.uniform(z_end - 8.0, z_end + r, 2000), (v1 - 0.1 * (v1 - v0), v1))]
+    for a, z, (va, vb) in ends:
+        U, V = np.meshgrid(np.linspace(0, 1, 4000, endpoint=False), np.linspace(va, vb, 800), indexing="ij")
+        X = SP(U.ravel(), V.ravel())
+        # the samples run from the end to beyond the ball's reach
+        assert X[:, 2].max() > z.max() + r if va == v0 else X[:, 2].min() < z.min() - r
+        R = drop.centre_radius(a, z, floor=r)
+        ar = np.radians(a)
+        depth = r - cKDTree(X).query(np.c_[R * np.sin(ar), R * np.cos(ar), z])[0]
+        assert depth.max() <= 0.01, (depth.max(), a[np.argmax(depth)], z[np.argmax(depth)])

@@ -86,7 +86,7 @@ def shadowed(shape, dist, P, N, r, stubs, tol=2e-3, k=8):
     return out
 
 
-def path_gouge(toolpath, fractions=(0.125, 0.375, 0.625, 0.875), flag=1e-3, dist=None):
+def path_gouge(toolpath, fractions=(0.125, 0.375, 0.625, 0.875), flag=1e-3, dist=None, chunk=5_000):
     """Largest depth of the tool into the last over the finishing moves (see the module
     docstring), and where: (depth mm, (a, z, R) of the worst point, points checked)."""
     drop = toolpath.params.get("drop")
@@ -106,10 +106,18 @@ def path_gouge(toolpath, fractions=(0.125, 0.375, 0.625, 0.875), flag=1e-3, dist
         R = (p.R[:-1, None] + w * np.diff(p.R)[:, None]).ravel()
         depth = drop.centre_radius(np.mod(a, 360.0), z) - R
         n += len(a)
-        hi = np.flatnonzero(depth > flag)
-        if len(hi):
-            ar = np.radians(a[hi])
-            c = np.c_[R[hi] * np.sin(ar), R[hi] * np.cos(ar), z[hi]]
+        # the ball's depth into the last is at most R* - R (moving it out by that much
+        # lifts it clear), so the exact distances are taken deepest first, and only
+        # while R* - R still exceeds the deepest cut found: the maximum is the same as
+        # from every point, at a fraction of the distance queries
+        hi = np.flatnonzero(depth > max(flag, worst))
+        hi = hi[np.argsort(-depth[hi], kind="stable")]
+        found, lo = worst, 0
+        while lo < len(hi) and depth[hi[lo]] > found:
+            idx = hi[lo:lo + chunk]
+            lo += chunk
+            ar = np.radians(a[idx])
+            c = np.c_[R[idx] * np.sin(ar), R[idx] * np.cos(ar), z[idx]]
             dist = dist or MeshDistance(pv, f)
             gap = dist(c, reach=r)
             if surface is not None:
@@ -117,7 +125,9 @@ def path_gouge(toolpath, fractions=(0.125, 0.375, 0.625, 0.875), flag=1e-3, dist
                 # only within its tolerance of it)
                 _, X, _, ok = surface.closest(c)
                 gap = np.where(ok, np.linalg.norm(c - X, axis=1), gap)
-            depth[hi] = np.maximum(r - gap, 0.0)
+            depth[idx] = np.maximum(r - gap, 0.0)
+            found = max(found, float(depth[idx].max()))
+        depth[hi[lo:]] = np.minimum(depth[hi[lo:]], found)     # skipped: at most `found` deep
         k = int(np.argmax(depth))
         if depth[k] > worst:
             worst, where = float(depth[k]), (float(a[k]), float(z[k]), float(R[k]))
@@ -162,6 +172,10 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
     fin = code == 0
     finite = np.isfinite(left)
     gouge_m = float(max(0.0, -left[finite].min())) if finite.any() else 0.0
+    gouge_m_at = None
+    if gouge_m > 0:
+        k = int(np.flatnonzero(finite)[np.argmin(left[finite])])
+        gouge_m_at = (float(theta[j_all[k]]), float(P[k, 2]))
     if path_fractions:
         gouge_p, gouge_at, n_checked = path_gouge(toolpath, path_fractions, dist=dist)
     else:
@@ -178,6 +192,7 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
         "max_gouge_on_meridians_mm": gouge_m,
         "max_gouge_on_path_mm": gouge_p,
         "gouge_path_worst_at": gouge_at,
+        "gouge_meridian_worst_at": gouge_m_at,
         "max_scallop_mm": float(sc.max()) if sc.size else 0.0,
         "p99_scallop_mm": float(np.percentile(sc, 99)) if sc.size else 0.0,
         "mean_left_mm": float(np.mean(sc[np.isfinite(sc)])) if np.isfinite(sc).any() else 0.0,

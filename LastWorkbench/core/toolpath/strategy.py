@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import InputError
 from .cutter import BallCutter, flat_scallop, stepover_for_scallop
 from .droptool import DropCutter, check_mesh, stub_centre_radius
+from .parallel import ParallelDrop
 from .surface_drop import SurfaceDrop
 
 RAPID, FEED = 0, 1
@@ -166,11 +167,14 @@ class ProtectedShape:
     are cylinders about the axis from `length` beyond each end to where the axis enters
     the last."""
 
-    def __init__(self, v, f, radius, stubs, allowance=0.0, surface=None, mesh_tolerance=None):
+    def __init__(self, v, f, radius, stubs, allowance=0.0, surface=None, mesh_tolerance=None,
+                 workers=1):
         self.drop = DropCutter(v, f, radius + allowance, axis=(0.0, 0.0))
         if surface is not None:
             # the cutter locations finished on the B-spline (surface_drop.py)
             self.drop = SurfaceDrop(self.drop, surface, mesh_tolerance)
+        if workers > 1:
+            self.drop = ParallelDrop(self.drop, workers)
         self.r = radius
         self.allowance = allowance
         zmin, zmax = float(v[:, 2].min()), float(v[:, 2].max())
@@ -301,16 +305,25 @@ def refine(shape, a, z, R, chord_tol, leave_tol, max_rounds=8):
     parallel to the radial direction, at its equator: a last's heel and toe ends), no
     split converges; such a segment, still too deep after the last round, is lifted over
     the jump instead: up to the higher radius at its start, across, down at its end.
-    Both radial moves end at a true cutter location, so neither digs in."""
+    Both radial moves end at a true cutter location, so neither digs in.
+
+    A split segment's halves have their middles at its quarter points, already known:
+    each later round asks the drop-cutter for two points per segment, not three."""
     w = np.array([0.25, 0.5, 0.75])
     todo = np.arange(len(a) - 1)             # segment k runs from point k to k + 1
+    mid = None                               # the true location at each todo's middle
     for rnd in range(max_rounds + 1):
         if not len(todo):
             break
         a0, z0, R0 = a[todo, None], z[todo, None], R[todo, None]
         a1, z1, R1 = a[todo + 1, None], z[todo + 1, None], R[todo + 1, None]
         aq, zq = a0 + w * (a1 - a0), z0 + w * (z1 - z0)
-        Rq = shape.centre_radius(np.mod(aq, 360.0), zq)
+        if mid is None:
+            Rq = shape.centre_radius(np.mod(aq, 360.0), zq)
+        else:
+            Rq = np.empty(aq.shape)
+            Rq[:, 1] = mid
+            Rq[:, ::2] = shape.centre_radius(np.mod(aq[:, ::2], 360.0), zq[:, ::2])
         lin = R0 + w * (R1 - R0)
         deep = (Rq - lin).max(axis=1) > chord_tol
         bad = deep | ((lin - Rq).max(axis=1) > leave_tol)
@@ -333,7 +346,8 @@ def refine(shape, a, z, R, chord_tol, leave_tol, max_rounds=8):
         R = np.insert(R, k + 1, Rm)
         # the split segments are now at k + j and k + j + 1 (j inserted before them)
         shift = k + np.arange(len(k))
-        todo = np.sort(np.r_[shift, shift + 1])
+        todo = np.sort(np.r_[shift, shift + 1])     # shift[i] + 1 < shift[i + 1]
+        mid = Rq[bad][:, ::2].ravel()
     return a, z, R
 
 
@@ -387,11 +401,12 @@ def roughing_passes(rough_shape, radius, z_range, blank_radius, stepdown, scallo
 # -- everything -------------------------------------------------------------------------
 
 def plan(vertices, faces, tool_diameter, scallop, machine, frame_axis=None, roughing=True,
-         progress=None, surface=None, mesh_tolerance=0.05):
+         progress=None, surface=None, mesh_tolerance=0.05, workers=1):
     """Roughing + finishing for a last mesh (canonical frame, mm) on `machine` (a dict
     from post.load_machine).  With `surface` (surface.Surface, canonical frame: the
     last's B-spline, of which the mesh is a tessellation within `mesh_tolerance`) the
-    finishing cutter locations are on the surface itself, not on the mesh."""
+    finishing cutter locations are on the surface itself, not on the mesh.  `workers`:
+    processes for the drop-cutter queries (parallel.py; 1 inside the FreeCAD GUI)."""
     if not np.isfinite(scallop) or scallop <= 0:
         raise InputError("scallop", f"target scallop height must be > 0 mm (got {scallop})")
     tool = BallCutter(float(tool_diameter))
@@ -405,7 +420,8 @@ def plan(vertices, faces, tool_diameter, scallop, machine, frame_axis=None, roug
     part_surface = None
     if surface is not None:
         part_surface = surface.transformed(frame["rotation"], frame["origin"])
-    shape = ProtectedShape(pv, f, r, stubs, surface=part_surface, mesh_tolerance=mesh_tolerance)
+    shape = ProtectedShape(pv, f, r, stubs, surface=part_surface, mesh_tolerance=mesh_tolerance,
+                           workers=workers)
     rho_max = float(np.hypot(pv[:, 0], pv[:, 1]).max())
     blank = machine.get("blank", {}) or {}
     blank_radius = float(blank.get("radius") or (rho_max + blank.get("margin", 3.0)))
@@ -418,7 +434,8 @@ def plan(vertices, faces, tool_diameter, scallop, machine, frame_axis=None, roug
     rough_pitch = None
     if roughing:
         ro = machine.get("roughing", {})
-        rshape = ProtectedShape(pv, f, r, stubs, allowance=float(ro.get("allowance", 0.8)))
+        rshape = ProtectedShape(pv, f, r, stubs, allowance=float(ro.get("allowance", 0.8)),
+                                workers=workers)
         bshape = None
         if blank.get("offset"):
             bshape = ProtectedShape(pv, f, r, {}, allowance=float(blank["offset"]))

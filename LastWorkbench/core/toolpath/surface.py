@@ -100,7 +100,7 @@ class Surface:
         ends = P[:, [0, -1], :]
         spread = np.linalg.norm(ends - ends.mean(axis=0, keepdims=True), axis=2).max(axis=0)
         self.closed_ends = tuple(bool(x < 1e-7) for x in spread)    # (v start, v end)
-        self._seeds = None
+        self._seeds = {}
 
     @classmethod
     def from_skin_net(cls, net):
@@ -164,8 +164,13 @@ class Surface:
 
     def seeds(self, per_span=12):
         """A k-d tree over surface points `per_span` to a knot span each way, and their
-        (u, v): where a closest-point search starts."""
-        if self._seeds is None:
+        (u, v): where a closest-point search starts.  Built once per density.
+
+        Use a coarse one (4) for points well off the surface (a ball centre): a k-d
+        tree's nearest-neighbour search explores more nodes the further the point is
+        from the cloud, 94 us per query on a last's 2M seeds at 5 mm against 6 us on
+        its 222k seeds at per_span 4 (3 us and 1 us for points on the surface)."""
+        if per_span not in self._seeds:
             ub, vb = np.unique(self.u_knots), np.unique(self.v_knots)
             fu = np.arange(per_span) / per_span
             us = (ub[:-1, None] + fu * np.diff(ub)[:, None]).ravel()
@@ -173,10 +178,10 @@ class Surface:
             vs = np.unique((vb[:-1, None] + fv * np.diff(vb)[:, None]).ravel())
             U, V = np.meshgrid(us, vs, indexing="ij")
             uv = np.c_[U.ravel(), V.ravel()]
-            self._seeds = (cKDTree(self(uv[:, 0], uv[:, 1])), uv)
-        return self._seeds
+            self._seeds[per_span] = (cKDTree(self(uv[:, 0], uv[:, 1])), uv)
+        return self._seeds[per_span]
 
-    def closest(self, points, uv=None, iterations=30, chunk=100_000):
+    def closest(self, points, uv=None, iterations=30, chunk=100_000, per_span=12):
         """Foot points of `points` on the surface by Newton's method on the squared
         distance, from `uv` or from the nearest seed: (uv (m, 2), foot (m, 3), normal
         (m, 3) unit, from the foot towards the point, converged (m,) bool).
@@ -192,7 +197,7 @@ class Surface:
         for lo in range(0, m, chunk):
             sl = slice(lo, lo + chunk)
             start = None if uv is None else np.asarray(uv, float)[sl]
-            out_uv[sl], out_S[sl], out_n[sl], ok[sl] = self._closest(pts[sl], start, iterations)
+            out_uv[sl], out_S[sl], out_n[sl], ok[sl] = self._closest(pts[sl], start, iterations, per_span)
         return out_uv, out_S, out_n, ok
 
     def foot_step(self, u, v, c, max_step=0.15):
@@ -223,9 +228,9 @@ class Surface:
             tan = np.maximum(np.abs(g1) / np.sqrt(a11), np.abs(g2) / np.sqrt(a22))
         return u + du, np.clip(v + dv, *self.v_range), X, np.where(np.isfinite(tan), tan, np.inf)
 
-    def _closest(self, c, uv, iterations):
+    def _closest(self, c, uv, iterations, per_span):
         if uv is None:
-            tree, suv = self.seeds()
+            tree, suv = self.seeds(per_span)
             uv = suv[tree.query(c)[1]]
         u, v = uv[:, 0].copy(), uv[:, 1].copy()
         tan = np.full(len(c), np.inf)

@@ -13,17 +13,22 @@ the surface (Newton on the squared distance), and R moved along the ray until
 envelope theorem makes that exact to first order).  Both converge quadratically, a few
 steps from the mesh's answer.
 
-Each location is sought from two starts: the surface nearest the mesh's contact point
-(droptool's `contact`), and the surface nearest the ball's centre.  A start counts where
+Each location is sought from two starts: the foot point on the surface of the mesh's
+contact point (droptool's `contact`), and the surface nearest the ball's centre; within
+`pole_margin` of a collapsed end row, a third: the point of a 13 x 13 grid 2 mm each way
+about the contact on which the ball rests highest (a real last's heel there has ridges
+1-2 mm apart, and the first two starts settled on the lower one: 0.016 mm into the heel
+with two starts, 0.009 with three, against a dense sampling of the surface).  A start counts where
 its search settled inside the surface's v range, with the contact normal facing the
 ray, and within `window` of the mesh's location along that normal (the mesh is within
 its tolerance of the surface, so a single contact cannot be further off).  The location
-is the larger of the two (each settled start is a contact the ball cannot go below).
+is the largest of them (each settled start is a contact the ball cannot go below).
 Within `pole_margin` of a collapsed end row (the heel point, the toe tip) a location
-is never taken below the mesh's: there a last's skin can be wavy at the scale of the
-ball, with contacts on ridges 1-2 mm apart that no start reliably finds (a plan on a
-real last cut 0.15 mm into its heel cap with the surface's lower locations there); a
-raise (the mesh's chords sag inside) is still taken.  `stats` counts the locations
+is also never taken below the mesh's (a plan on a real last cut 0.15 mm into its heel
+cap with the surface's lower locations there, before the third start); a raise (the
+mesh's chords sag inside) is still taken.  The searches get 100 steps: near the heel
+point a foot moves at most 0.15 mm a step, and 40 left some unsettled, which then fell
+back to the mesh's location, 0.019 mm deep.  `stats` counts the locations
 taken from the surface and those where the mesh's stood.
 
 Why by hand: no library drops a cutter on a B-spline surface.
@@ -34,7 +39,7 @@ import numpy as np
 class SurfaceDrop:
     """The DropCutter interface (centre_radius, tip_radius, r, axis) on the surface."""
 
-    def __init__(self, mesh_drop, surface, mesh_tolerance, iterations=40, facing=0.01, pole_margin=10.0):
+    def __init__(self, mesh_drop, surface, mesh_tolerance, iterations=100, facing=0.01, pole_margin=10.0):
         if tuple(mesh_drop.axis) != (0.0, 0.0):
             raise ValueError("the surface drop works in the part frame (axis at the origin)")
         self.mesh = mesh_drop
@@ -49,6 +54,11 @@ class SurfaceDrop:
         self.poles = [surface(np.r_[0.0], np.r_[surface.v_range[k]])[0]
                       for k in (0, 1) if surface.closed_ends[k]]
         self.pole_margin = float(pole_margin)
+
+    def prepare(self):
+        """Build the seed trees now (parallel.py forks workers that should share them)."""
+        self.surface.seeds()
+        self.surface.seeds(4)
 
     def centre_radius(self, a_deg, z, floor=-np.inf):
         a_deg, z = np.broadcast_arrays(np.asarray(a_deg, float), np.asarray(z, float))
@@ -72,25 +82,61 @@ class SurfaceDrop:
         return out
 
     def _finish(self, a, z, R0, touch):
-        """Each location is sought from two starts: the surface near the mesh's contact,
-        and the surface nearest the ball's centre.  A last's heel near its collapsed pole
-        row is wavy at the scale of the ball, with two local contacts 1-2 mm apart; each
-        start that settles is a contact the ball cannot go below, so the larger wins."""
+        """Each location is sought from two or three starts (see the module docstring);
+        each start that settles is a contact the ball cannot go below, so the largest
+        wins."""
         S = self.surface
-        tree, suv = S.seeds()
+        # the mesh's contact is within the mesh tolerance of the surface: start from its
+        # foot point, not from the seed nearest to it (on a wavy heel the seed can lie
+        # over the next ridge, 0.2 mm of v away, and the search stays on that ridge)
+        uv_touch = S.closest(np.where(np.isfinite(touch), touch, 0.0), iterations=8)[0]
+        # the centre is a ball radius off the surface: its search runs on coarse seeds
+        ctree, cuv = S.seeds(4)
         ex, ey = np.sin(a), np.cos(a)
-        i_touch = tree.query(np.where(np.isfinite(touch), touch, 0.0))[1]
-        i_centre = tree.query(np.c_[R0 * ex, R0 * ey, z])[1]
-        two = np.flatnonzero(i_centre != i_touch)
-        idx = np.r_[np.arange(len(R0)), two]
-        R, good = self._settle(ex[idx], ey[idx], z[idx], R0[idx], suv[np.r_[i_touch, i_centre[two]]])
+        uv_centre = cuv[ctree.query(np.c_[R0 * ex, R0 * ey, z])[1]]
+        two = np.flatnonzero(np.any(uv_centre != uv_touch, axis=1))
+        # near a collapsed end, a third start: the best point of a local grid
+        near = np.zeros(len(R0), bool)
+        for pole in self.poles:
+            near |= np.linalg.norm(np.nan_to_num(touch, nan=np.inf) - pole, axis=1) <= self.pole_margin
+        three = np.flatnonzero(near)
+        uv_grid = self._grid_start(ex[three], ey[three], z[three], uv_touch[three])
+        idx = np.r_[np.arange(len(R0)), two, three]
+        R, good = self._settle(ex[idx], ey[idx], z[idx], R0[idx],
+                               np.r_[uv_touch, uv_centre[two], uv_grid])
         R = np.where(good, R, -np.inf)
         best = R[:len(R0)].copy()
-        np.maximum.at(best, two, R[len(R0):])
+        np.maximum.at(best, two, R[len(R0):len(R0) + len(two)])
+        np.maximum.at(best, three, R[len(R0) + len(two):])
         ok = np.isfinite(best)
         self.stats["on_surface"] += int(ok.sum())
         self.stats["from_mesh"] += int((~ok).sum())
         return np.where(ok, best, R0)
+
+    def _grid_start(self, ex, ey, z, uv, half=2.0, n=13):
+        """(u, v) of the point, among an n x n grid `half` mm each way about uv, on which
+        the ball along the ray rests highest (the ball-on-a-point formula): the search
+        from there starts on the ridge that holds the ball, where a last's wavy heel has
+        another one within 1-2 mm."""
+        S = self.surface
+        if not len(uv):
+            return np.zeros((0, 2))
+        _, Su, Sv = S.derivatives(uv[:, 0], uv[:, 1])[:3]
+        span_u = np.ptp(S.u_range) / 8.0
+        du = np.minimum(half / np.maximum(np.linalg.norm(Su, axis=1), 1e-9), span_u)
+        dv = np.minimum(half / np.maximum(np.linalg.norm(Sv, axis=1), 1e-9), np.ptp(S.v_range))
+        g = np.linspace(-1.0, 1.0, n)
+        U = (uv[:, 0, None, None] + du[:, None, None] * g[:, None]) + 0.0 * g[None, :]
+        V = (uv[:, 1, None, None] + dv[:, None, None] * g[None, :]) + 0.0 * g[:, None]
+        V = np.clip(V, *S.v_range)
+        X = S(U.ravel(), V.ravel()).reshape(len(uv), n * n, 3)
+        h = X[..., 0] * ex[:, None] + X[..., 1] * ey[:, None]
+        d2 = X[..., 0] ** 2 + X[..., 1] ** 2 - h * h + (X[..., 2] - z[:, None]) ** 2
+        r2 = self.r * self.r
+        Rv = np.where(d2 <= r2, h + np.sqrt(np.maximum(r2 - d2, 0.0)), -np.inf)
+        k = np.argmax(Rv, axis=1)
+        rows = np.arange(len(uv))
+        return np.c_[U.reshape(len(uv), -1)[rows, k], V.reshape(len(uv), -1)[rows, k]]
 
     def _settle(self, ex, ey, z, R0, uv):
         """Joint Newton on the foot point (u, v) and the radius R; (R, settled)."""
