@@ -98,7 +98,7 @@ def test_custom_last_heel_is_not_cut_into(customize_memo):
     """The sample foot's custom running last has a wavy heel near its heel point: under
     a 10 mm ball two ridges 1-2 mm apart, and searches started from the mesh's contact
     settled on the lower one, 0.016-0.020 mm into the last at the bottom of the heel
-    (the ball centre 2.5-5 mm beyond the heel point).  Against a dense sampling of the
+    (the ball centre 2.5-5 mm beyond the heel point), 0.049 mm at its top.  Against a dense sampling of the
     surface the ball there, and at random points round both ends, is at most 0.01 mm in."""
     from scipy.spatial import cKDTree
     from LastWorkbench.core.customize import customize
@@ -122,7 +122,11 @@ def test_custom_last_heel_is_not_cut_into(customize_memo):
     z_end = float(pv[:, 2].max())
     # the bottom of the heel, where it cut in, on a grid; random points round each end
     A, Z = np.meshgrid(np.arange(160.0, 215.0, 0.5), np.arange(-5.0, -2.4, 0.1), indexing="ij")
-    ends = [(np.r_[A.ravel(), rng.uniform(0, 360, 2000)], np.r_[Z.ravel(), rng.uniform(-r, 8.0, 2000)],
+    # and the top of the heel, where the ball spans a hollow and rests on its far side
+    # (the mesh's contact on the near one; 0.049 mm in with only the seed nearest the centre)
+    A2, Z2 = np.meshgrid(np.arange(335.0, 360.0, 0.5), np.arange(0.0, 8.0, 0.25), indexing="ij")
+    ends = [(np.r_[A.ravel(), A2.ravel(), rng.uniform(0, 360, 2000)],
+             np.r_[Z.ravel(), Z2.ravel(), rng.uniform(-r, 8.0, 2000)],
              (v0, v0 + 0.1 * (v1 - v0))),
             (rng.uniform(0, 360, 2000), rng.uniform(z_end - 8.0, z_end + r, 2000), (v1 - 0.1 * (v1 - v0), v1))]
     for a, z, (va, vb) in ends:

@@ -90,10 +90,13 @@ class SurfaceDrop:
         # foot point, not from the seed nearest to it (on a wavy heel the seed can lie
         # over the next ridge, 0.2 mm of v away, and the search stays on that ridge)
         uv_touch = S.closest(np.where(np.isfinite(touch), touch, 0.0), iterations=8)[0]
-        # the centre is a ball radius off the surface: its search runs on coarse seeds
+        # of the coarse seeds nearest the ball's centre, the one the ball rests highest on:
+        # where the ball spans a hollow it touches both sides, and the mesh's contact can
+        # be on the side that does not hold it (the custom last's heel top: 4.5 mm apart,
+        # 0.057 mm lower, the nearest seed on the same side as the mesh's contact)
         ctree, cuv = S.seeds(4)
         ex, ey = np.sin(a), np.cos(a)
-        uv_centre = cuv[ctree.query(np.c_[R0 * ex, R0 * ey, z])[1]]
+        uv_centre = cuv[self._highest_seed(ctree, ex, ey, z, R0)]
         two = np.flatnonzero(np.any(uv_centre != uv_touch, axis=1))
         # near a collapsed end, a third start: the best point of a local grid
         near = np.zeros(len(R0), bool)
@@ -113,6 +116,22 @@ class SurfaceDrop:
         self.stats["from_mesh"] += int((~ok).sum())
         return np.where(ok, best, R0)
 
+    def _highest_seed(self, tree, ex, ey, z, R0, k=32):
+        """Index of the seed, of the k nearest to the ball centre at R0, on which the
+        ball along the ray rests highest (the ball-on-a-point formula)."""
+        _, ii = tree.query(np.c_[R0 * ex, R0 * ey, z], k=k)
+        X = tree.data[ii]
+        Rv = self._rest_on_points(X, ex, ey, z)
+        return ii[np.arange(len(ii)), np.argmax(Rv, axis=1)]
+
+    def _rest_on_points(self, X, ex, ey, z):
+        """Centre radius of the ball along each ray resting on each point of X (m, k, 3);
+        -inf where the ray passes further than the ball radius from it."""
+        h = X[..., 0] * ex[:, None] + X[..., 1] * ey[:, None]
+        d2 = X[..., 0] ** 2 + X[..., 1] ** 2 - h * h + (X[..., 2] - z[:, None]) ** 2
+        r2 = self.r * self.r
+        return np.where(d2 <= r2, h + np.sqrt(np.maximum(r2 - d2, 0.0)), -np.inf)
+
     def _grid_start(self, ex, ey, z, uv, half=2.0, n=13):
         """(u, v) of the point, among an n x n grid `half` mm each way about uv, on which
         the ball along the ray rests highest (the ball-on-a-point formula): the search
@@ -130,11 +149,7 @@ class SurfaceDrop:
         V = (uv[:, 1, None, None] + dv[:, None, None] * g[None, :]) + 0.0 * g[:, None]
         V = np.clip(V, *S.v_range)
         X = S(U.ravel(), V.ravel()).reshape(len(uv), n * n, 3)
-        h = X[..., 0] * ex[:, None] + X[..., 1] * ey[:, None]
-        d2 = X[..., 0] ** 2 + X[..., 1] ** 2 - h * h + (X[..., 2] - z[:, None]) ** 2
-        r2 = self.r * self.r
-        Rv = np.where(d2 <= r2, h + np.sqrt(np.maximum(r2 - d2, 0.0)), -np.inf)
-        k = np.argmax(Rv, axis=1)
+        k = np.argmax(self._rest_on_points(X, ex, ey, z), axis=1)
         rows = np.arange(len(uv))
         return np.c_[U.reshape(len(uv), -1)[rows, k], V.reshape(len(uv), -1)[rows, k]]
 
