@@ -14,12 +14,14 @@ envelope theorem makes that exact to first order).  Both converge quadratically,
 steps from the mesh's answer.
 
 Each location is sought from two starts: the foot point on the surface of the mesh's
-contact point (droptool's `contact`), and the surface nearest the ball's centre; within
+contact point (droptool's `contact`), and of the 32 coarse seeds nearest the ball's
+centre the one the ball rests highest on (where the ball spans a hollow it touches both
+sides, and the mesh's contact can be on the side that does not hold it); within
 `pole_margin` of a collapsed end row, a third: the point of a 13 x 13 grid 2 mm each way
 about the contact on which the ball rests highest (a real last's heel there has ridges
 1-2 mm apart, and the first two starts settled on the lower one: 0.016 mm into the heel
-with two starts, 0.009 with three, against a dense sampling of the surface).  A start counts where
-its search settled inside the surface's v range, with the contact normal facing the
+with two starts, 0.009 with three, against a dense sampling of the surface).  A start
+counts where its search settled inside the surface's v range, with the contact normal facing the
 ray, and within `window` of the mesh's location along that normal (the mesh is within
 its tolerance of the surface, so a single contact cannot be further off).  The location
 is the largest of them (each settled start is a contact the ball cannot go below).
