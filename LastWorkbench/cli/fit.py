@@ -84,8 +84,8 @@ def cmd_demo(args):
     """The whole pipeline on the bundled sample foot: a simulated scan of it, the fit of
     that scan's sections, the custom running last (segment, measure, standard last,
     4.1-4.3, solid, STEP) and its milling program with the stock-removal check.  The
-    toolpath uses a demo-sized cut (10 mm ball, 0.1 mm scallop) so it takes minutes,
-    not the quarter hour of a 6 mm / 0.02 mm finish."""
+    toolpath uses a demo-sized cut (10 mm ball, 0.1 mm scallop): on the sample's last
+    343k cutter locations, half those of a 6 mm / 0.02 mm finish."""
     import time
     from LastWorkbench import RESOURCES
     out = args.out

@@ -201,6 +201,17 @@ def count_path_moves(path):
     return sum(1 for c in path.Commands if c.Name in ("G0", "G1", "G00", "G01"))
 
 
+def _workers():
+    """Worker processes for the cutter locations: every core under freecadcmd and
+    headless scripts, one in the GUI (core/toolpath/parallel.py: a forked Qt process is
+    not safe to run)."""
+    import FreeCAD
+    if getattr(FreeCAD, "GuiUp", False):
+        return 1
+    from LastWorkbench.core.toolpath.parallel import default_workers
+    return default_workers()
+
+
 def compute(shape, tool_diameter, scallop, post="linuxcnc", mesh_tolerance=0.05, roughing=True,
             simulate=True, sim_angles=36, sim_dz=0.1, map_png=None):
     """Plan, post and (optionally) simulate: (toolpath, gcode text, report dict)."""
@@ -211,7 +222,7 @@ def compute(shape, tool_diameter, scallop, post="linuxcnc", mesh_tolerance=0.05,
     mesh = {"tolerance_mm": mesh_tolerance}
     v, f, surface = shape_mesh_surface(shape, mesh_tolerance, mesh)
     tp = plan(v, f, tool_diameter, scallop, machine, roughing=roughing, surface=surface,
-              mesh_tolerance=mesh_tolerance)
+              mesh_tolerance=mesh_tolerance, workers=_workers())
     text = gcode(tp, machine)
     report = {"tool_diameter_mm": tp.tool.diameter, "stepover_mm": tp.stepover,
               "n_cutter_locations": tp.n_cutter_locations, "machine": machine["name"],
