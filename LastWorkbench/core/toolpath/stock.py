@@ -30,6 +30,7 @@ import numpy as np
 
 from .envelope import MeshDistance, SweptBall, face_normals, meridian_segments, path_samples, profile
 from .post import move_table
+from .surface_drop import mesh_reach
 
 REASONS = ("machined", "stub", "undercut", "axis", "shadow")
 UNDERCUT_COS = -0.02          # normal . radial below this: the shank side would touch
@@ -118,13 +119,16 @@ def path_gouge(toolpath, fractions=(0.125, 0.375, 0.625, 0.875), flag=1e-3, dist
             lo += chunk
             ar = np.radians(a[idx])
             c = np.c_[R[idx] * np.sin(ar), R[idx] * np.cos(ar), z[idx]]
-            dist = dist or MeshDistance(pv, f)
-            gap = dist(c, reach=r)
+            # to the design surface where its closest point is found (the mesh is only
+            # within its tolerance of it), else to the mesh
+            gap = np.full(len(c), np.nan)
+            ok = np.zeros(len(c), bool)
             if surface is not None:
-                # to the design surface where its closest point is found (the mesh is
-                # only within its tolerance of it)
                 _, X, _, ok = surface.closest(c)
-                gap = np.where(ok, np.linalg.norm(c - X, axis=1), gap)
+                gap[ok] = np.linalg.norm(c[ok] - X[ok], axis=1)
+            if not ok.all():
+                dist = dist or MeshDistance(pv, f)
+                gap[~ok] = dist(c[~ok], reach=r)
             depth[idx] = np.maximum(r - gap, 0.0)
             found = max(found, float(depth[idx].max()))
         depth[hi[lo:]] = np.minimum(depth[hi[lo:]], found)     # skipped: at most `found` deep
@@ -151,7 +155,7 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
     dist = MeshDistance(pv, f)
     surface = toolpath.params.get("surface_part")
     tol = toolpath.params.get("mesh_tolerance") or 0.05
-    project = (lambda P, N: surface.onto(P, N, reach=2 * tol + 0.01)) if surface is not None else None
+    project = (lambda P, N: surface.onto(P, N, reach=mesh_reach(tol))) if surface is not None else None
     theta = (np.arange(n_theta) + 0.5) * 360.0 / n_theta
     rows = []
     for j, th in enumerate(theta):

@@ -198,20 +198,17 @@ class ProtectedShape:
 
 # -- finishing --------------------------------------------------------------------------
 
-def allowed_pitch(shape, radius, scallop, a_grid, z_grid, R=None):
+def allowed_pitch(radius, scallop, z_grid, R):
     """Axial pitch that keeps the cusp at `scallop` at each (angle, z) of a grid (z may
-    be uneven): curvature of the ball-centre meridian R(z) by finite differences, the
-    exact cusp relation on it, the arc converted to an axial step by the meridian's
-    slope.  `R`: the centre radii on the grid, if already known."""
-    if R is None:
-        A, Z = np.meshgrid(a_grid, z_grid, indexing="ij")
-        R = shape.centre_radius(A, Z)
+    be uneven; R the centre radii on it, from pitch_grid): curvature of the ball-centre
+    meridian R(z) by finite differences, the exact cusp relation on it, the arc
+    converted to an axial step by the meridian's slope."""
     R1 = np.gradient(R, z_grid, axis=1)
     R2 = np.gradient(R1, z_grid, axis=1)
     slope2 = 1.0 + R1 ** 2
     kappa = -R2 / slope2 ** 1.5            # > 0 where the meridian bulges out (convex)
     arc = stepover_for_scallop(radius, scallop, kappa)
-    return arc / np.sqrt(slope2), R
+    return arc / np.sqrt(slope2)
 
 
 def pitch_grid(shape, a_grid, z_lo, z_hi, dz=0.5, fine=0.05, steep=0.5, pad=2):
@@ -274,7 +271,7 @@ def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0
     da = 5.0
     a_grid = np.arange(0.0, 360.0, da)
     z_grid, Rg = pitch_grid(shape, a_grid, z_lo, z_hi, dz=grid_dz)
-    P, _ = allowed_pitch(shape, radius, scallop, a_grid, z_grid, Rg)
+    P = allowed_pitch(radius, scallop, z_grid, Rg)
     P = np.clip(P, min_pitch_fraction * flat, 3.0 * flat)
     from scipy.ndimage import minimum_filter1d
     P = _window_min(P, z_grid, flat)
@@ -443,6 +440,9 @@ def plan(vertices, faces, tool_diameter, scallop, machine, frame_axis=None, roug
                                              float(ro.get("stepdown", 4.0)), float(ro.get("scallop", 0.3)),
                                              float(ro.get("angle_step_deg", 2.0)), float(feeds.get("rough", 4000.0)),
                                              blank_shape=bshape)
+        close = getattr(rshape.drop, "close", None)
+        if close:
+            close()                  # the roughing drop's worker processes (parallel.py)
         passes += rough
     if progress:
         progress(1, 3, "finishing helix")

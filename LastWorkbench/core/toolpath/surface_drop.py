@@ -38,6 +38,13 @@ Why by hand: no library drops a cutter on a B-spline surface.
 import numpy as np
 
 
+def mesh_reach(mesh_tolerance):
+    """How far (mm, along the normal) a point of a mesh within `mesh_tolerance` of the
+    surface may be from its foot point: twice the tolerance (it may lie off either way
+    of a facet's own error) and a margin.  Further is another part of the surface."""
+    return 2.0 * float(mesh_tolerance) + 0.01
+
+
 class SurfaceDrop:
     """The DropCutter interface (centre_radius, tip_radius, r, axis) on the surface."""
 
@@ -48,7 +55,7 @@ class SurfaceDrop:
         self.surface = surface
         self.r = mesh_drop.r
         self.axis = mesh_drop.axis
-        self.window = 2.0 * float(mesh_tolerance) + 0.01
+        self.window = mesh_reach(mesh_tolerance)
         self.iterations = int(iterations)
         self.facing = float(facing)       # least cosine of the contact normal to the ray
         self.stats = {"on_surface": 0, "from_mesh": 0}
@@ -99,24 +106,26 @@ class SurfaceDrop:
         ctree, cuv = S.seeds(4)
         ex, ey = np.sin(a), np.cos(a)
         uv_centre = cuv[self._highest_seed(ctree, ex, ey, z, R0)]
-        two = np.flatnonzero(np.any(uv_centre != uv_touch, axis=1))
         # near a collapsed end, a third start: the best point of a local grid
-        near = np.zeros(len(R0), bool)
-        for pole in self.poles:
-            near |= np.linalg.norm(np.nan_to_num(touch, nan=np.inf) - pole, axis=1) <= self.pole_margin
-        three = np.flatnonzero(near)
+        three = np.flatnonzero(self._near_pole(np.nan_to_num(touch, nan=np.inf)))
         uv_grid = self._grid_start(ex[three], ey[three], z[three], uv_touch[three])
-        idx = np.r_[np.arange(len(R0)), two, three]
-        R, good = self._settle(ex[idx], ey[idx], z[idx], R0[idx],
-                               np.r_[uv_touch, uv_centre[two], uv_grid])
+        m = len(R0)
+        idx = np.r_[np.arange(m), np.arange(m), three]
+        R, good = self._settle(ex[idx], ey[idx], z[idx], R0[idx], np.r_[uv_touch, uv_centre, uv_grid])
         R = np.where(good, R, -np.inf)
-        best = R[:len(R0)].copy()
-        np.maximum.at(best, two, R[len(R0):len(R0) + len(two)])
-        np.maximum.at(best, three, R[len(R0) + len(two):])
+        best = np.maximum(R[:m], R[m:2 * m])
+        np.maximum.at(best, three, R[2 * m:])
         ok = np.isfinite(best)
         self.stats["on_surface"] += int(ok.sum())
         self.stats["from_mesh"] += int((~ok).sum())
         return np.where(ok, best, R0)
+
+    def _near_pole(self, points):
+        """Which points lie within pole_margin of a collapsed end row."""
+        near = np.zeros(len(points), bool)
+        for pole in self.poles:
+            near |= np.linalg.norm(points - pole, axis=1) <= self.pole_margin
+        return near
 
     def _highest_seed(self, tree, ex, ey, z, R0, k=32):
         """Index of the seed, of the k nearest to the ball centre at R0, on which the
@@ -146,14 +155,14 @@ class SurfaceDrop:
         span_u = np.ptp(S.u_range) / 8.0
         du = np.minimum(half / np.maximum(np.linalg.norm(Su, axis=1), 1e-9), span_u)
         dv = np.minimum(half / np.maximum(np.linalg.norm(Sv, axis=1), 1e-9), np.ptp(S.v_range))
-        g = np.linspace(-1.0, 1.0, n)
-        U = (uv[:, 0, None, None] + du[:, None, None] * g[:, None]) + 0.0 * g[None, :]
-        V = (uv[:, 1, None, None] + dv[:, None, None] * g[None, :]) + 0.0 * g[:, None]
-        V = np.clip(V, *S.v_range)
+        gu, gv = (g.ravel() for g in np.meshgrid(np.linspace(-1.0, 1.0, n), np.linspace(-1.0, 1.0, n),
+                                                  indexing="ij"))
+        U = uv[:, 0, None] + du[:, None] * gu                       # (m, n * n)
+        V = np.clip(uv[:, 1, None] + dv[:, None] * gv, *S.v_range)
         X = S(U.ravel(), V.ravel()).reshape(len(uv), n * n, 3)
         k = np.argmax(self._rest_on_points(X, ex, ey, z), axis=1)
         rows = np.arange(len(uv))
-        return np.c_[U.reshape(len(uv), -1)[rows, k], V.reshape(len(uv), -1)[rows, k]]
+        return np.c_[U[rows, k], V[rows, k]]
 
     def _settle(self, ex, ey, z, R0, uv):
         """Joint Newton on the foot point (u, v) and the radius R; (R, settled)."""
@@ -190,7 +199,5 @@ class SurfaceDrop:
             act = act[~conv]
         inside = (v > S.v_range[0]) & (v < S.v_range[1])
         good = done & inside & facing & (gap <= self.window) & np.isfinite(R)
-        near = np.zeros(len(R), bool)
-        for pole in self.poles:
-            near |= np.linalg.norm(foot - pole, axis=1) <= self.pole_margin
+        near = self._near_pole(foot)
         return np.where(near, np.maximum(R, R0), R), good
