@@ -62,6 +62,7 @@ def test_cutter_locations_on_a_real_last_are_on_its_surface(standard_last):
     """The planner gets the last's B-spline with its mesh; the drop-cutter finished on it
     agrees with one on a mesh five times finer, where the mesh's own does not (its
     chords sag inside the convex last), heel and toe ends included."""
+    from scipy.spatial import cKDTree
     from LastWorkbench.core.toolpath.droptool import DropCutter
     from LastWorkbench.core.toolpath.strategy import part_frame, to_part
     from LastWorkbench.core.toolpath.surface_drop import SurfaceDrop
@@ -90,16 +91,29 @@ def test_cutter_locations_on_a_real_last_are_on_its_surface(standard_last):
     # no more than the fine mesh's own
     assert -e_mesh.min() > 0.03
     assert -e_surf.min() <= 0.012
-    assert np.quantile(np.abs(e_surf), 0.99) <= 0.01        # above it: the fine mesh sags too
+    # above it: the fine mesh sags too; within 15 mm of the ends, where the ray grazes
+    # the heel's back and the toe, it can stand 0.02 mm lower along the ray still,
+    # so there the ball is checked against surface points 0.07 mm apart instead
+    end = (z[ok] < z0 + 15) | (z[ok] > z1 - 15)
+    assert np.quantile(np.abs(e_surf[~end]), 0.99) <= 0.01
+    X, _ = SP.even_samples(0.07, lambda P: (P[:, 2] < z0 + 21) | (P[:, 2] > z1 - 21))
+    tree = cKDTree(X)
+    assert np.median(tree.query(X[::97], k=2)[0][:, 1]) <= 0.08      # as dense as asked
+    ae, ze = a[ok][end], z[ok][end]
+    R = on_surface.centre_radius(ae, ze)
+    gap = tree.query(np.c_[R * np.sin(np.radians(ae)), R * np.cos(np.radians(ae)), ze])[0] - 3.0
+    assert gap.min() >= -0.002 and np.quantile(gap, 0.99) <= 0.002, (gap.min(), np.quantile(gap, 0.99))
     assert on_surface.stats["on_surface"] > 0.97 * np.isfinite(coarse).sum()
 
 
 def test_custom_last_heel_is_not_cut_into(customize_memo):
     """The sample foot's custom running last has a wavy heel near its heel point: under
-    a 10 mm ball two ridges 1-2 mm apart, and searches started from the mesh's contact
-    settled on the lower one, 0.016-0.020 mm into the last at the bottom of the heel
-    (the ball centre 2.5-5 mm beyond the heel point), 0.049 mm at its top.  Against a dense sampling of the
-    surface the ball there, and at random points round both ends, is at most 0.01 mm in."""
+    a 10 mm ball ridges 1-2 mm apart, and its back turns across the axis, so the ray
+    grazes it.  Searches started from the mesh's contact settled on lower ridges: 0.016-
+    0.020 mm into the last at the bottom of the heel (the ball centre 2.5-5 mm beyond
+    the heel point), 0.049 mm at its top, and 0.078 mm where the ball's centre is 2 mm
+    beyond the heel point at 15-20 deg.  Against surface points 0.07 mm apart, the ball
+    there, and at random points round both ends, is at most 0.005 mm in."""
     from scipy.spatial import cKDTree
     from LastWorkbench.core.customize import customize
     from LastWorkbench.core.scanio import read_scan
@@ -118,23 +132,25 @@ def test_custom_last_heel_is_not_cut_into(customize_memo):
     r = 5.0
     drop = SurfaceDrop(DropCutter(pv, f, r, axis=(0.0, 0.0)), SP, 0.05)
     rng = np.random.default_rng(0)
-    v0, v1 = SP.v_range
     z_end = float(pv[:, 2].max())
     # the bottom of the heel, where it cut in, on a grid; random points round each end
     A, Z = np.meshgrid(np.arange(160.0, 215.0, 0.5), np.arange(-5.0, -2.4, 0.1), indexing="ij")
     # and the top of the heel, where the ball spans a hollow and rests on its far side
     # (the mesh's contact on the near one; 0.049 mm in with only the seed nearest the centre)
     A2, Z2 = np.meshgrid(np.arange(335.0, 360.0, 0.5), np.arange(0.0, 8.0, 0.25), indexing="ij")
-    ends = [(np.r_[A.ravel(), A2.ravel(), rng.uniform(0, 360, 2000)],
-             np.r_[Z.ravel(), Z2.ravel(), rng.uniform(-r, 8.0, 2000)],
-             (v0, v0 + 0.1 * (v1 - v0))),
-            (rng.uniform(0, 360, 2000), rng.uniform(z_end - 8.0, z_end + r, 2000), (v1 - 0.1 * (v1 - v0), v1))]
-    for a, z, (va, vb) in ends:
-        U, V = np.meshgrid(np.linspace(0, 1, 4000, endpoint=False), np.linspace(va, vb, 800), indexing="ij")
-        X = SP(U.ravel(), V.ravel())
-        # the samples run from the end to beyond the ball's reach
-        assert X[:, 2].max() > z.max() + r if va == v0 else X[:, 2].min() < z.min() - r
+    # and where the ball beyond the heel point rests against the heel's back (grazing)
+    A3, Z3 = np.meshgrid(np.r_[np.arange(0.0, 30.0, 1.0), np.arange(330.0, 360.0, 1.0)],
+                         np.arange(-3.0, -1.45, 0.1), indexing="ij")
+    heel = lambda P: P[:, 2] < 8.0 + r + 1.0
+    toe = lambda P: P[:, 2] > z_end - 8.0 - r - 1.0
+    ends = [(np.r_[A.ravel(), A2.ravel(), A3.ravel(), rng.uniform(0, 360, 2000)],
+             np.r_[Z.ravel(), Z2.ravel(), Z3.ravel(), rng.uniform(-r, 8.0, 2000)], heel),
+            (rng.uniform(0, 360, 2000), rng.uniform(z_end - 8.0, z_end + r, 2000), toe)]
+    for a, z, keep in ends:
+        X, _ = SP.even_samples(0.07, keep)
+        tree = cKDTree(X)
+        assert np.median(tree.query(X[::97], k=2)[0][:, 1]) <= 0.08      # as dense as asked
         R = drop.centre_radius(a, z, floor=r)
         ar = np.radians(a)
-        depth = r - cKDTree(X).query(np.c_[R * np.sin(ar), R * np.cos(ar), z])[0]
-        assert depth.max() <= 0.01, (depth.max(), a[np.argmax(depth)], z[np.argmax(depth)])
+        depth = r - tree.query(np.c_[R * np.sin(ar), R * np.cos(ar), z])[0]
+        assert depth.max() <= 0.005, (depth.max(), a[np.argmax(depth)], z[np.argmax(depth)])

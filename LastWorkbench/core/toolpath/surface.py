@@ -181,6 +181,39 @@ class Surface:
             self._seeds[per_span] = (cKDTree(self(uv[:, 0], uv[:, 1])), uv)
         return self._seeds[per_span]
 
+    def even_samples(self, spacing, keep, rows=4001, cols=64):
+        """Surface points about `spacing` mm apart over the surface itself, where
+        `keep(points)` (a mask) holds: (points (m, 3), uv (m, 2)).
+
+        Seeds per knot span are even in the parameters, not on the surface: near a
+        last's heel point a unit of v is 14 mm against 1 mm along the leg, so 12 seeds
+        a span lie 0.3 mm apart there and 0.015 mm apart round u.  Here a coarse
+        `cols` x `rows` grid measures the longest |dS| per step each way, and the v
+        step follows it band by band, and each row gets as many points round u as its
+        longest step needs."""
+        u0, u1 = self.u_range
+        vv = np.linspace(*self.v_range, rows)
+        U, V = np.meshgrid(np.linspace(u0, u1, cols, endpoint=False), vv, indexing="ij")
+        X = self(U.ravel(), V.ravel()).reshape(cols, rows, 3)
+        band = keep(X.reshape(-1, 3)).reshape(cols, rows).any(axis=0)
+        band = band[:-1] | band[1:]                       # the row intervals touching it
+        if not band.any():
+            return np.zeros((0, 3)), np.zeros((0, 2))
+        step_v = np.linalg.norm(np.diff(X, axis=1), axis=2).max(axis=0)      # mm per row step
+        n = np.maximum(np.ceil(step_v[band] / spacing).astype(int), 1)
+        lo = vv[:-1][band]
+        vs = np.repeat(lo, n) + np.repeat(np.diff(vv)[band] / n, n) * (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+        vs = np.r_[vs, vv[1:][band][-1]]
+        # round u: as many points per fine row as its band's longest u step needs
+        step_u = np.linalg.norm(np.roll(X, -1, axis=0) - X, axis=2).max(axis=0)   # per coarse row
+        row = np.minimum(np.searchsorted(vv, vs, side="right") - 1, rows - 2)
+        nu = np.maximum(np.ceil(np.maximum(step_u[row], step_u[row + 1]) * cols / spacing).astype(int), 8)
+        start = np.repeat(np.cumsum(nu) - nu, nu)
+        uv = np.c_[u0 + (u1 - u0) * (np.arange(nu.sum()) - start) / np.repeat(nu, nu), np.repeat(vs, nu)]
+        P = self(uv[:, 0], uv[:, 1])
+        k = keep(P)
+        return P[k], uv[k]
+
     def closest(self, points, uv=None, iterations=30, chunk=100_000, per_span=12):
         """Foot points of `points` on the surface by Newton's method on the squared
         distance, from `uv` or from the nearest seed: (uv (m, 2), foot (m, 3), normal

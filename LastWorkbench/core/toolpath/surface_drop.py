@@ -16,22 +16,25 @@ steps from the mesh's answer.
 Each location is sought from two starts: the foot point on the surface of the mesh's
 contact point (droptool's `contact`), and of the 32 coarse seeds nearest the ball's
 centre the one the ball rests highest on (where the ball spans a hollow it touches both
-sides, and the mesh's contact can be on the side that does not hold it); within
-`pole_margin` of a collapsed end row, a third: the point of a 13 x 13 grid 2 mm each way
-about the contact on which the ball rests highest (a real last's heel there has ridges
-1-2 mm apart, and the first two starts settled on the lower one: 0.016 mm into the heel
-with two starts, 0.009 with three, against a dense sampling of the surface).  A start
-counts where its search settled inside the surface's v range, with the contact normal facing the
-ray, and within `window` of the mesh's location along that normal (the mesh is within
-its tolerance of the surface, so a single contact cannot be further off).  The location
-is the largest of them (each settled start is a contact the ball cannot go below).
-Within `pole_margin` of a collapsed end row (the heel point, the toe tip) a location
-is also never taken below the mesh's (a plan on a real last cut 0.15 mm into its heel
-cap with the surface's lower locations there, before the third start); a raise (the
-mesh's chords sag inside) is still taken.  The searches get 100 steps: near the heel
-point a foot moves at most 0.15 mm a step, and 40 left some unsettled, which then fell
-back to the mesh's location, 0.019 mm deep.  `stats` counts the locations
-taken from the surface and those where the mesh's stood.
+sides, and the mesh's contact can be on the side that does not hold it).  A start
+counts where its search settled inside the surface's v range, with the contact normal
+facing the ray, and within `window` of the mesh's location along that normal (the mesh
+is within its tolerance of the surface, so a single contact cannot be further off).
+The location is the largest of them (each settled start is a contact the ball cannot go
+below).  The searches get 100 steps: near the heel point a foot moves at most 0.15 mm a
+step, and 40 left some unsettled.
+
+Within `end_depth` (z) of the last's ends local searches are not enough: a real last's
+heel is wavy under the ball (ridges 1-2 mm apart), its back turns across the axis so the
+ray grazes it, and starts from the mesh settled on lower ridges, up to 0.078 mm into the
+custom last's heel against a sampling of the surface 0.05 mm apart.  There the ball
+first rests on the `end cloud`, surface points `cloud_spacing` apart on the surface
+(not in the parameters: near the heel point a unit of v is 14 mm), which is global
+among them and sits at most ~spacing^2 / 8r too deep between them (0.001 mm at 0.2 mm
+for a 10 mm ball); then the search from the point it rests on settles it on the
+surface.  The location is the largest of all (0.0009 mm into that heel at most, on
+5000 locations of a plan's helix).  `stats` counts the locations taken from the
+surface, those where the mesh's stood, and those in the end zones.
 
 Why by hand: no library drops a cutter on a B-spline surface.
 """
@@ -48,7 +51,8 @@ def mesh_reach(mesh_tolerance):
 class SurfaceDrop:
     """The DropCutter interface (centre_radius, tip_radius, r, axis) on the surface."""
 
-    def __init__(self, mesh_drop, surface, mesh_tolerance, iterations=100, facing=0.01, pole_margin=10.0):
+    def __init__(self, mesh_drop, surface, mesh_tolerance, iterations=100, facing=0.01, end_depth=15.0,
+                 cloud_spacing=0.2):
         if tuple(mesh_drop.axis) != (0.0, 0.0):
             raise ValueError("the surface drop works in the part frame (axis at the origin)")
         self.mesh = mesh_drop
@@ -58,16 +62,31 @@ class SurfaceDrop:
         self.window = mesh_reach(mesh_tolerance)
         self.iterations = int(iterations)
         self.facing = float(facing)       # least cosine of the contact normal to the ray
-        self.stats = {"on_surface": 0, "from_mesh": 0}
-        # the collapsed end rows (heel point, toe tip): the mesh's locations stand there
-        self.poles = [surface(np.r_[0.0], np.r_[surface.v_range[k]])[0]
-                      for k in (0, 1) if surface.closed_ends[k]]
-        self.pole_margin = float(pole_margin)
+        self.stats = {"on_surface": 0, "from_mesh": 0, "at_the_ends": 0}
+        # the end zones: ball centres within end_depth (in z) of the last's ends
+        self.zmin, self.zmax = float(mesh_drop.v[:, 2].min()), float(mesh_drop.v[:, 2].max())
+        self.end_depth = float(end_depth)
+        self.cloud_spacing = float(cloud_spacing)
+        self._cloud = None
 
     def prepare(self):
-        """Build the seed trees now (parallel.py forks workers that should share them)."""
+        """Build the seed trees and the end cloud now (parallel.py forks workers that
+        should share them)."""
         self.surface.seeds()
         self.surface.seeds(4)
+        self.end_cloud()
+
+    def end_cloud(self):
+        """(k-d tree, uv) of surface points `cloud_spacing` apart (Surface.even_samples)
+        as far into the last from each end as a ball in the end zones reaches."""
+        if self._cloud is None:
+            from scipy.spatial import cKDTree
+            reach = self.end_depth + self.r + 1.0
+            lo, hi = self.zmin + reach, self.zmax - reach
+            P, uv = self.surface.even_samples(self.cloud_spacing,
+                                              lambda X: (X[:, 2] < lo) | (X[:, 2] > hi))
+            self._cloud = (cKDTree(P), uv)
+        return self._cloud
 
     def centre_radius(self, a_deg, z, floor=-np.inf):
         a_deg, z = np.broadcast_arrays(np.asarray(a_deg, float), np.asarray(z, float))
@@ -91,9 +110,9 @@ class SurfaceDrop:
         return out
 
     def _finish(self, a, z, R0, touch):
-        """Each location is sought from two or three starts (see the module docstring);
-        each start that settles is a contact the ball cannot go below, so the largest
-        wins."""
+        """Each location is sought from two starts, and at the ends from the end cloud
+        (see the module docstring); each start that settles is a contact the ball
+        cannot go below, so the largest wins."""
         S = self.surface
         # the mesh's contact is within the mesh tolerance of the surface: start from its
         # foot point, not from the seed nearest to it (on a wavy heel the seed can lie
@@ -106,26 +125,52 @@ class SurfaceDrop:
         ctree, cuv = S.seeds(4)
         ex, ey = np.sin(a), np.cos(a)
         uv_centre = cuv[self._highest_seed(ctree, ex, ey, z, R0)]
-        # near a collapsed end, a third start: the best point of a local grid
-        three = np.flatnonzero(self._near_pole(np.nan_to_num(touch, nan=np.inf)))
-        uv_grid = self._grid_start(ex[three], ey[three], z[three], uv_touch[three])
         m = len(R0)
-        idx = np.r_[np.arange(m), np.arange(m), three]
-        R, good = self._settle(ex[idx], ey[idx], z[idx], R0[idx], np.r_[uv_touch, uv_centre, uv_grid])
-        R = np.where(good, R, -np.inf)
-        best = np.maximum(R[:m], R[m:2 * m])
-        np.maximum.at(best, three, R[2 * m:])
+        R, good = self._settle(np.r_[ex, ex], np.r_[ey, ey], np.r_[z, z], np.r_[R0, R0],
+                               np.r_[uv_touch, uv_centre])
+        best = np.maximum(np.where(good[:m], R[:m], -np.inf), np.where(good[m:], R[m:], -np.inf))
+        # in the end zones the ball rests on the end cloud, and from there on the surface
+        ends = np.flatnonzero((z < self.zmin + self.end_depth) | (z > self.zmax - self.end_depth))
+        if len(ends):
+            # raised from below the surface's and the mesh's locations: the mesh can lie
+            # outside the surface (chords over a hollow), and a start above the true
+            # location would stay there
+            Rc, uv_c = self._cloud_drop(ex[ends], ey[ends], z[ends],
+                                        np.minimum(np.where(np.isfinite(best[ends]), best[ends], R0[ends]),
+                                                   R0[ends]) - self.window)
+            Rs, good_c = self._settle(ex[ends], ey[ends], z[ends], Rc, uv_c)
+            best[ends] = np.fmax(np.fmax(best[ends], Rc), np.where(good_c, Rs, -np.inf))
+            self.stats["at_the_ends"] += len(ends)
         ok = np.isfinite(best)
         self.stats["on_surface"] += int(ok.sum())
         self.stats["from_mesh"] += int((~ok).sum())
         return np.where(ok, best, R0)
 
-    def _near_pole(self, points):
-        """Which points lie within pole_margin of a collapsed end row."""
-        near = np.zeros(len(points), bool)
-        for pole in self.poles:
-            near |= np.linalg.norm(points - pole, axis=1) <= self.pole_margin
-        return near
+    def _cloud_drop(self, ex, ey, z, R0, k=64):
+        """The ball along each ray resting on the end cloud, from R0: raised
+        onto the highest of the k cloud points nearest its centre until none of them is
+        inside it (then no cloud point is: they were the nearest).  (R, uv of the point
+        it rests on, or of the nearest where R0 was already clear.)"""
+        tree, cuv = self.end_cloud()
+        R = R0.copy()
+        on = np.full(len(R), -1)
+        act = np.arange(len(R))
+        k = min(k, tree.n)
+        for _ in range(200):
+            if not len(act):
+                break
+            _, ii = tree.query(np.c_[R[act] * ex[act], R[act] * ey[act], z[act]], k=k)
+            Rv = self._rest_on_points(tree.data[ii], ex[act], ey[act], z[act])
+            j = np.argmax(Rv, axis=1)
+            rows = np.arange(len(j))
+            up = Rv[rows, j] > R[act] + 1e-9
+            R[act[up]] = Rv[rows, j][up]
+            on[act[up]] = ii[rows, j][up]
+            act = act[up]
+        clear = on < 0
+        if clear.any():
+            on[clear] = tree.query(np.c_[R * ex, R * ey, z][clear])[1]
+        return R, cuv[on]
 
     def _highest_seed(self, tree, ex, ey, z, R0, k=32):
         """Index of the seed, of the k nearest to the ball centre at R0, on which the
@@ -143,27 +188,6 @@ class SurfaceDrop:
         r2 = self.r * self.r
         return np.where(d2 <= r2, h + np.sqrt(np.maximum(r2 - d2, 0.0)), -np.inf)
 
-    def _grid_start(self, ex, ey, z, uv, half=2.0, n=13):
-        """(u, v) of the point, among an n x n grid `half` mm each way about uv, on which
-        the ball along the ray rests highest (the ball-on-a-point formula): the search
-        from there starts on the ridge that holds the ball, where a last's wavy heel has
-        another one within 1-2 mm."""
-        S = self.surface
-        if not len(uv):
-            return np.zeros((0, 2))
-        _, Su, Sv = S.derivatives(uv[:, 0], uv[:, 1])[:3]
-        span_u = np.ptp(S.u_range) / 8.0
-        du = np.minimum(half / np.maximum(np.linalg.norm(Su, axis=1), 1e-9), span_u)
-        dv = np.minimum(half / np.maximum(np.linalg.norm(Sv, axis=1), 1e-9), np.ptp(S.v_range))
-        gu, gv = (g.ravel() for g in np.meshgrid(np.linspace(-1.0, 1.0, n), np.linspace(-1.0, 1.0, n),
-                                                  indexing="ij"))
-        U = uv[:, 0, None] + du[:, None] * gu                       # (m, n * n)
-        V = np.clip(uv[:, 1, None] + dv[:, None] * gv, *S.v_range)
-        X = S(U.ravel(), V.ravel()).reshape(len(uv), n * n, 3)
-        k = np.argmax(self._rest_on_points(X, ex, ey, z), axis=1)
-        rows = np.arange(len(uv))
-        return np.c_[U[rows, k], V[rows, k]]
-
     def _settle(self, ex, ey, z, R0, uv):
         """Joint Newton on the foot point (u, v) and the radius R; (R, settled)."""
         S = self.surface
@@ -173,7 +197,6 @@ class SurfaceDrop:
         done = np.zeros(len(R), bool)
         facing = np.zeros(len(R), bool)
         gap = np.zeros(len(R))
-        foot = np.zeros((len(R), 3))
         act = np.arange(len(R))
         for _ in range(self.iterations):
             if not len(act):
@@ -195,9 +218,7 @@ class SurfaceDrop:
             done[act[conv]] = True
             facing[act] = ne > self.facing
             gap[act] = np.abs(R[act] - R0[act]) * np.maximum(ne, 0.05)
-            foot[act] = X
             act = act[~conv]
         inside = (v > S.v_range[0]) & (v < S.v_range[1])
         good = done & inside & facing & (gap <= self.window) & np.isfinite(R)
-        near = self._near_pole(foot)
-        return np.where(near, np.maximum(R, R0), R), good
+        return R, good
