@@ -58,11 +58,20 @@ def test_other_shapes_go_to_occt(freecad):
         shape_mesh(Part.makeCylinder(10, 80), 0.0)
 
 
+def surface_reference(SP, keep, spacing=0.07):
+    """A k-d tree of surface points `spacing` apart where keep(points) holds, checked to
+    be that dense (the reference a drop-cutter's ball is measured against)."""
+    from scipy.spatial import cKDTree
+    X, _ = SP.even_samples(spacing, keep)
+    tree = cKDTree(X)
+    assert np.median(tree.query(X[::97], k=2)[0][:, 1]) <= spacing + 0.01
+    return tree
+
+
 def test_cutter_locations_on_a_real_last_are_on_its_surface(standard_last):
     """The planner gets the last's B-spline with its mesh; the drop-cutter finished on it
     agrees with one on a mesh five times finer, where the mesh's own does not (its
     chords sag inside the convex last), heel and toe ends included."""
-    from scipy.spatial import cKDTree
     from LastWorkbench.core.toolpath.droptool import DropCutter
     from LastWorkbench.core.toolpath.strategy import part_frame, to_part
     from LastWorkbench.core.toolpath.surface_drop import SurfaceDrop
@@ -96,9 +105,7 @@ def test_cutter_locations_on_a_real_last_are_on_its_surface(standard_last):
     # so there the ball is checked against surface points 0.07 mm apart instead
     end = (z[ok] < z0 + 15) | (z[ok] > z1 - 15)
     assert np.quantile(np.abs(e_surf[~end]), 0.99) <= 0.01
-    X, _ = SP.even_samples(0.07, lambda P: (P[:, 2] < z0 + 21) | (P[:, 2] > z1 - 21))
-    tree = cKDTree(X)
-    assert np.median(tree.query(X[::97], k=2)[0][:, 1]) <= 0.08      # as dense as asked
+    tree = surface_reference(SP, lambda P: (P[:, 2] < z0 + 21) | (P[:, 2] > z1 - 21))
     ae, ze = a[ok][end], z[ok][end]
     R = on_surface.centre_radius(ae, ze)
     gap = tree.query(np.c_[R * np.sin(np.radians(ae)), R * np.cos(np.radians(ae)), ze])[0] - 3.0
@@ -114,7 +121,6 @@ def test_custom_last_heel_is_not_cut_into(customize_memo):
     the heel point), 0.049 mm at its top, and 0.078 mm where the ball's centre is 2 mm
     beyond the heel point at 15-20 deg.  Against surface points 0.07 mm apart, the ball
     there, and at random points round both ends, is at most 0.005 mm in."""
-    from scipy.spatial import cKDTree
     from LastWorkbench.core.customize import customize
     from LastWorkbench.core.scanio import read_scan
     from LastWorkbench.core.toolpath.droptool import DropCutter
@@ -147,9 +153,7 @@ def test_custom_last_heel_is_not_cut_into(customize_memo):
              np.r_[Z.ravel(), Z2.ravel(), Z3.ravel(), rng.uniform(-r, 8.0, 2000)], heel),
             (rng.uniform(0, 360, 2000), rng.uniform(z_end - 8.0, z_end + r, 2000), toe)]
     for a, z, keep in ends:
-        X, _ = SP.even_samples(0.07, keep)
-        tree = cKDTree(X)
-        assert np.median(tree.query(X[::97], k=2)[0][:, 1]) <= 0.08      # as dense as asked
+        tree = surface_reference(SP, keep)
         R = drop.centre_radius(a, z, floor=r)
         ar = np.radians(a)
         depth = r - tree.query(np.c_[R * np.sin(ar), R * np.cos(ar), z])[0]

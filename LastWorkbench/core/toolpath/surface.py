@@ -201,15 +201,12 @@ class Surface:
             return np.zeros((0, 3)), np.zeros((0, 2))
         step_v = np.linalg.norm(np.diff(X, axis=1), axis=2).max(axis=0)      # mm per row step
         n = np.maximum(np.ceil(step_v[band] / spacing).astype(int), 1)
-        lo = vv[:-1][band]
-        vs = np.repeat(lo, n) + np.repeat(np.diff(vv)[band] / n, n) * (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
-        vs = np.r_[vs, vv[1:][band][-1]]
+        vs = np.r_[_split(vv[:-1][band], np.diff(vv)[band], n), vv[1:][band][-1]]
         # round u: as many points per fine row as its band's longest u step needs
         step_u = np.linalg.norm(np.roll(X, -1, axis=0) - X, axis=2).max(axis=0)   # per coarse row
         row = np.minimum(np.searchsorted(vv, vs, side="right") - 1, rows - 2)
         nu = np.maximum(np.ceil(np.maximum(step_u[row], step_u[row + 1]) * cols / spacing).astype(int), 8)
-        start = np.repeat(np.cumsum(nu) - nu, nu)
-        uv = np.c_[u0 + (u1 - u0) * (np.arange(nu.sum()) - start) / np.repeat(nu, nu), np.repeat(vs, nu)]
+        uv = np.c_[_split(np.full(len(nu), u0), np.full(len(nu), u1 - u0), nu), np.repeat(vs, nu)]
         P = self(uv[:, 0], uv[:, 1])
         k = keep(P)
         return P[k], uv[k]
@@ -285,6 +282,12 @@ class Surface:
         conv = (tan < 1e-7) & inside
         u0, u1 = self.u_range
         return np.c_[u0 + np.mod(u - u0, u1 - u0), v], X, n, conv
+
+
+def _split(lo, width, n):
+    """lo[i] + width[i] * k / n[i] for k < n[i], for every i, one array."""
+    first = np.repeat(np.cumsum(n) - n, n)
+    return np.repeat(lo, n) + np.repeat(width / n, n) * (np.arange(n.sum()) - first)
 
 
 def _dot(a, b):

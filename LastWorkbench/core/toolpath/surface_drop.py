@@ -32,7 +32,7 @@ first rests on the `end cloud`, surface points `cloud_spacing` apart on the surf
 (not in the parameters: near the heel point a unit of v is 14 mm), which is global
 among them and sits at most ~spacing^2 / 8r too deep between them (0.001 mm at 0.2 mm
 for a 10 mm ball); then the search from the point it rests on settles it on the
-surface.  The location is the largest of all (0.0009 mm into that heel at most, on
+surface.  The location is the largest of all (0.0001 mm into that heel at most, on
 5000 locations of a plan's helix).  `stats` counts the locations taken from the
 surface, those where the mesh's stood, and those in the end zones.
 
@@ -128,18 +128,18 @@ class SurfaceDrop:
         m = len(R0)
         R, good = self._settle(np.r_[ex, ex], np.r_[ey, ey], np.r_[z, z], np.r_[R0, R0],
                                np.r_[uv_touch, uv_centre])
-        best = np.maximum(np.where(good[:m], R[:m], -np.inf), np.where(good[m:], R[m:], -np.inf))
+        R = np.where(good, R, -np.inf)
+        best = np.maximum(R[:m], R[m:])
         # in the end zones the ball rests on the end cloud, and from there on the surface
         ends = np.flatnonzero((z < self.zmin + self.end_depth) | (z > self.zmax - self.end_depth))
         if len(ends):
             # raised from below the surface's and the mesh's locations: the mesh can lie
             # outside the surface (chords over a hollow), and a start above the true
             # location would stay there
-            Rc, uv_c = self._cloud_drop(ex[ends], ey[ends], z[ends],
-                                        np.minimum(np.where(np.isfinite(best[ends]), best[ends], R0[ends]),
-                                                   R0[ends]) - self.window)
+            low = np.where(np.isfinite(best), np.minimum(best, R0), R0)[ends] - self.window
+            Rc, uv_c = self._cloud_drop(ex[ends], ey[ends], z[ends], low)
             Rs, good_c = self._settle(ex[ends], ey[ends], z[ends], Rc, uv_c)
-            best[ends] = np.fmax(np.fmax(best[ends], Rc), np.where(good_c, Rs, -np.inf))
+            best[ends] = np.maximum(np.maximum(best[ends], Rc), np.where(good_c, Rs, -np.inf))
             self.stats["at_the_ends"] += len(ends)
         ok = np.isfinite(best)
         self.stats["on_surface"] += int(ok.sum())
