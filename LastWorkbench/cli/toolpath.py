@@ -152,8 +152,9 @@ def left_by_design(machine, sim):
                 + ", ".join(f"{k} {v.get('length', 0):g} mm x radius {v.get('radius', 0):g} mm"
                             for k, v in stubs.items())
                 + f" are left uncut by design, with the surface whose touching ball would come within "
-                  f"stub_band_margin {machine.get('stub_band_margin', 1.0):g} mm of them (cut off and "
-                  f"finished by hand)",
+                  f"stub_band_margin {machine.get('stub_band_margin', 1.0):g} mm of them, or whose ball "
+                  f"would be beyond the stubs' lengths less the ball radius along the axis (cut off "
+                  f"and finished by hand)",
         "undercut": "surface facing the rotary axis: a radial cutter would touch it with its shank side",
         "axis": "the ball touching there would cross the rotary axis",
         "shadow": "the ball touching there would cut the last elsewhere: detail smaller than the ball, "

@@ -6,7 +6,7 @@ from LastWorkbench.core.errors import InputError
 from LastWorkbench.core.toolpath.cutter import flat_scallop, scallop_on_centre_curve, stepover_for_scallop
 from LastWorkbench.core.toolpath.post import load_machine
 from LastWorkbench.core.toolpath.stock import path_gouge, simulate
-from LastWorkbench.core.toolpath.strategy import plan
+from LastWorkbench.core.toolpath.strategy import allowed_pitch, plan
 from tests.core.toolpath_meshes import domed, ring_mesh, spheroid
 
 
@@ -28,12 +28,58 @@ def test_flat_scallop_figure():
     assert abs(flat_scallop(3.0, 0.5) - 0.0104) < 1e-4          # FIELD.md: 6 mm ball, 0.5 mm
 
 
-@pytest.mark.parametrize("kappa", [-0.02, -0.005, 0.0, 0.01, 0.03])
+@pytest.mark.parametrize("kappa", [-0.02, -0.005, -2e-9, 0.0, 1.2e-9, 3e-8, 0.01, 0.03])
 def test_stepover_inverts_scallop(kappa):
     s = stepover_for_scallop(3.0, 0.02, kappa)
     assert abs(scallop_on_centre_curve(3.0, s, kappa) - 0.02) < 1e-9
     flat = stepover_for_scallop(3.0, 0.02, 0.0)
     assert (s > flat) == (kappa > 0) or kappa == 0           # convex allows more, concave less
+    assert abs(s - flat) <= 4.0 * abs(kappa) * flat          # and nearly straight, nearly flat
+
+
+def test_pitch_on_a_round_meridian_is_the_exact_arc():
+    """A ball-centre meridian that is a circle arc (radius 40 mm, convex) on an uneven
+    grid: the allowed arc along it is the cusp relation's for that curvature."""
+    z = np.r_[np.linspace(-20.0, 0.0, 41), np.linspace(0.05, 20.0, 400)]
+    R = (np.sqrt(40.0 ** 2 - z ** 2) - 20.0)[None, :]
+    P = allowed_pitch(3.0, 0.02, z, R)
+    arc = P * np.sqrt(1.0 + (z / np.sqrt(40.0 ** 2 - z ** 2)) ** 2)
+    inner = np.abs(z) < 18.0
+    exact = stepover_for_scallop(3.0, 0.02, 1.0 / 40.0)
+    assert np.abs(arc[0, inner] / exact - 1.0).max() < 0.01
+
+
+@pytest.mark.parametrize("turn_deg", [10.0, 30.0, 60.0])
+def test_kink_in_the_centre_meridian_turns_over_the_stepover(turn_deg):
+    """Where the ball meets two faces at once the centre meridian kinks (concave).  The
+    cusp across it is that of an arc turning by the kink's angle over the arc s between
+    the turns, so the pitch there is a fraction of the flat one, not the 0.1 mm that
+    the kink's finite-difference curvature (turn / 0.05 mm) makes of it."""
+    z = np.linspace(0.0, 20.0, 401)                                    # 0.05 mm
+    R = (30.0 + np.tan(np.radians(turn_deg)) * np.maximum(z - 10.0, 0.0))[None, :]
+    P = allowed_pitch(3.0, 0.05, z, R)
+    slope = np.gradient(R[0], z)
+    arc = P[0] * np.sqrt(1.0 + slope ** 2)
+    k = np.argmin(np.abs(z - 10.0))
+    s = arc[k]
+    # the fixed point: s keeps the cusp of a circle turning by the kink over s at 0.05
+    assert scallop_on_centre_curve(3.0, s, -np.radians(turn_deg) / s) == pytest.approx(0.05, rel=0.02)
+    flat = stepover_for_scallop(3.0, 0.05, 0.0)
+    assert 0.3 * flat < s < flat
+    assert np.allclose(arc[np.abs(z - 10.0) > flat], flat)             # straight away from it
+
+
+def test_every_angle_meets_both_ends_of_the_range():
+    """The helix starts and ends with a whole turn at the ends of its z range, so the
+    heel and toe faces get the ball at every angle (not only where the helix starts or
+    stops)."""
+    v, f = domed(15.0, 20.0, m=60, cap_rings=6, squash=0.6)
+    tp = plan(v, f, 6.0, 0.2, machine(angle_step_deg=4.0), roughing=False)
+    fin = tp.passes[-1]
+    z_lo, z_hi = tp.limits["z_range"]
+    for zz in (z_lo, z_hi):
+        a = np.mod(fin.a[np.abs(fin.z - zz) < 1e-9], 360.0)
+        assert len(np.unique(np.round(a))) >= 90                      # 4 deg steps: all 90
 
 
 def turn_pitches(fin, a_deg=90.0):

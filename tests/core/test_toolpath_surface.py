@@ -138,7 +138,7 @@ def test_finishing_on_the_surface_does_not_gouge_it():
     # pitch grid was refined there)
     assert sim["max_scallop_mm"] <= 0.05 * 1.1
     # and with fewer cutter locations: the facet kinks are gone from what the planner sees
-    assert on_surf.n_cutter_locations < 0.5 * on_mesh.n_cutter_locations
+    assert on_surf.n_cutter_locations < on_mesh.n_cutter_locations
 
 
 def test_parallel_drop_gives_the_same_cutter_locations_and_counts(capsule_drops):

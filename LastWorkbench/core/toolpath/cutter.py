@@ -42,8 +42,9 @@ def scallop_on_centre_curve(radius, chord_arc, kappa_c):
     rho = 1.0 / np.abs(kk)
     half = 0.5 * s / rho                                # half angle between the centres
     off = np.sqrt(np.maximum(r * r - (rho * np.sin(half)) ** 2, 0.0))
-    convex = rho * np.cos(half) - off - (rho - r)
-    concave = (rho + r) - (rho * np.cos(half) + off)
+    sag = 2.0 * rho * np.sin(0.5 * half) ** 2           # rho (1 - cos half), no cancellation
+    convex = r - off - sag
+    concave = r - off + sag
     h = np.where(kk > 0, convex, concave)
     return np.where(flat, flat_scallop(r, s), h)
 
@@ -60,8 +61,12 @@ def stepover_for_scallop(radius, scallop, kappa_c):
     rho = 1.0 / np.abs(kk)
     # convex: cusp at d = rho - r + h from O; concave: d = rho + r - h
     d = np.where(kk > 0, rho - r + h, rho + r - h)
-    cos_half = (d * d + rho * rho - r * r) / (2.0 * d * rho)
-    half = np.arccos(np.clip(cos_half, -1.0, 1.0))
+    # law of cosines as 1 - cos(half) = h (2r - h) / (2 d rho): the arccos of the usual
+    # form cancels to 0 for a nearly straight meridian (|kappa| ~ 1e-9 gave s = 0 and a
+    # 0.17 mm pitch in the middle of a last)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sin2 = h * (2.0 * r - h) / (4.0 * d * rho)
+    half = 2.0 * np.arcsin(np.sqrt(np.clip(np.where(d > 0, sin2, 1.0), 0.0, 1.0)))
     s = 2.0 * half * rho
     # a convex centre curve tighter than the ball (rho < r - h) has no cusp there at all:
     # the balls overlap everywhere; cap with the flat value scaled by the convex gain

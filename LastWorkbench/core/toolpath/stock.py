@@ -36,10 +36,12 @@ REASONS = ("machined", "stub", "undercut", "axis", "shadow")
 UNDERCUT_COS = -0.02          # normal . radial below this: the shank side would touch
 
 
-def classify(P, N, r, stubs, band=1.0):
+def classify(P, N, r, stubs, band=1.0, z_range=None):
     """Reason codes (index into REASONS) from the ball that would touch at P: its centre
     c = P + r N, its radial direction u.  `band`: the ball closer than r + band to a
-    stub marks the band where the stub meets the last."""
+    stub marks the band where the stub meets the last; so does a centre beyond the
+    path's `z_range` (the stubs' lengths less the ball radius: the toe and heel faces
+    that the ball would reach only from over the clamp)."""
     c = P + r * N
     rho = np.hypot(c[:, 0], c[:, 1])
     code = np.zeros(len(P), np.int8)
@@ -49,6 +51,8 @@ def classify(P, N, r, stubs, band=1.0):
         d_rho = np.maximum(rho - rs, 0.0)
         d_z = np.maximum(np.maximum(z0 - c[:, 2], c[:, 2] - z1), 0.0)
         code[np.hypot(d_rho, d_z) < r + band] = 1
+    if z_range is not None:
+        code[(c[:, 2] < z_range[0] - 1e-6) | (c[:, 2] > z_range[1] + 1e-6)] = 1
     code[rho < r] = 3
     return code
 
@@ -167,7 +171,7 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
         area = width * np.hypot(P[:, 0], P[:, 1]) * np.radians(360.0 / n_theta)
         rows.append((np.full(len(P), j), P, N, left, area))
     j_all, P, N, left, area = (np.concatenate(x) for x in zip(*rows))
-    code = classify(P, N, r, stubs, float(machine.get("stub_band_margin", 1.0)))
+    code = classify(P, N, r, stubs, float(machine.get("stub_band_margin", 1.0)), lim.get("z_range"))
     shape = toolpath.params.get("shape")
     if target and shape is not None:
         sus = np.flatnonzero((code == 0) & (left > 1.1 * target))

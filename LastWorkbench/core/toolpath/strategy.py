@@ -198,16 +198,36 @@ class ProtectedShape:
 
 # -- finishing --------------------------------------------------------------------------
 
-def allowed_pitch(radius, scallop, z_grid, R):
+def allowed_pitch(radius, scallop, z_grid, R, rounds=8):
     """Axial pitch that keeps the cusp at `scallop` at each (angle, z) of a grid (z may
-    be uneven; R the centre radii on it, from pitch_grid): curvature of the ball-centre
-    meridian R(z) by finite differences, the exact cusp relation on it, the arc
-    converted to an axial step by the meridian's slope."""
+    be uneven; R the centre radii on it, from pitch_grid): the exact cusp relation on
+    the ball-centre meridian R(z), the arc converted to an axial step by its slope.
+
+    The curvature is the meridian's turning between the two neighbouring turns, over
+    the arc s they are apart (a fixed point, `rounds` times down from the flat
+    stepover: across a 60 deg kink 8 rounds leave the cusp 0.2 % over, 3 rounds 10 %),
+    not the curvature at the node: where the ball meets two faces at once the centre
+    meridian has a kink, which finite differences make a curvature of 5 /mm (a radius
+    of 0.2 mm) and the cusp relation then a pitch of a fraction of a millimetre; the
+    real cusp across a kink turning 30 deg is that of an arc turning 30 deg over s."""
     R1 = np.gradient(R, z_grid, axis=1)
-    R2 = np.gradient(R1, z_grid, axis=1)
     slope2 = 1.0 + R1 ** 2
-    kappa = -R2 / slope2 ** 1.5            # > 0 where the meridian bulges out (convex)
-    arc = stepover_for_scallop(radius, scallop, kappa)
+    dz = np.diff(z_grid)
+    seg = np.arctan2(np.diff(R, axis=1), dz)              # direction of each grid segment
+    sigma = np.c_[np.zeros(len(R)), np.cumsum(np.hypot(np.diff(R, axis=1), dz), axis=1)]
+    # the turning done by arc length: each node's turn spread between the middles of its
+    # two segments, summed (T at those middles)
+    mids = 0.5 * (sigma[:, 1:] + sigma[:, :-1])
+    T = np.c_[np.zeros(len(R)), np.cumsum(np.diff(seg, axis=1), axis=1)]
+    arc = np.full(R.shape, stepover_for_scallop(radius, scallop, 0.0))
+    for _ in range(rounds):
+        kappa = np.empty(R.shape)
+        for i in range(len(R)):
+            turn = (np.interp(sigma[i] + 0.5 * arc[i], mids[i], T[i])
+                    - np.interp(sigma[i] - 0.5 * arc[i], mids[i], T[i]))
+            # > 0 where the meridian bulges out (convex): its direction turns down
+            kappa[i] = -turn / np.maximum(arc[i], 1e-9)
+        arc = stepover_for_scallop(radius, scallop, kappa)
     return arc / np.sqrt(slope2)
 
 
@@ -235,17 +255,6 @@ def pitch_grid(shape, a_grid, z_lo, z_hi, dz=0.5, fine=0.05, steep=0.5, pad=2):
     return zz[order], np.concatenate([R, shape.centre_radius(A2, Z2)], axis=1)[:, order]
 
 
-def _window_min(P, z, half):
-    """Least of P (angles x z) over z within `half` mm of each node (z sorted, uneven)."""
-    lo = np.searchsorted(z, z - half - 1e-9, side="left")
-    hi = np.searchsorted(z, z + half + 1e-9, side="right")
-    out = P.copy()
-    for k in range(1, int((hi - lo).max())):
-        j = np.minimum(lo + k, hi - 1)
-        out = np.minimum(out, P[:, j])
-    return out
-
-
 def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0.004,
                     leave_tol=None, a_start=0.0, min_pitch_fraction=0.02, max_refine=8,
                     cusp_share=0.85, grid_dz=0.5):
@@ -262,7 +271,14 @@ def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0
     z rises with A alone: one smooth axial feed, no back-and-forth within a turn.  (A
     helix spreading its turns per angle makes fewer turns, but its z swings by
     millimetres per degree where the angles' needs differ, and such steep moves cross
-    facet-sized bumps that no check inside a move sees.)"""
+    facet-sized bumps that no check inside a move sees.)
+
+    The turn density is the integral alone, with no margin taken over a window in z:
+    the curvature in the cusp relation is already the meridian's turning over a stepover
+    (allowed_pitch).  A window of the whole flat stepover, as before, spread the least
+    pitch of the heel and toe 8 mm each side: 224k cutter locations and a 29 min cycle
+    for a 12 mm ball at 2 mm on the demo's last, against 23k and 3 min now, the scallop
+    within 10 % of the target on both.  (On a test dome, 0.0498 mm for 0.05.)"""
     if leave_tol is None:
         leave_tol = 0.08 * scallop
     full, scallop = scallop, min(cusp_share * scallop, max(scallop - leave_tol, 0.5 * scallop))
@@ -274,19 +290,23 @@ def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0
     P = allowed_pitch(radius, scallop, z_grid, Rg)
     P = np.clip(P, min_pitch_fraction * flat, 3.0 * flat)
     from scipy.ndimage import minimum_filter1d
-    P = _window_min(P, z_grid, flat)
     P = minimum_filter1d(P, size=3, axis=0, mode="wrap")
     inv = (1.0 / P).max(axis=0)
     u = np.r_[0.0, np.cumsum(0.5 * (inv[1:] + inv[:-1]) * np.diff(z_grid))]
     N = max(int(np.ceil(u[-1])), 1)
     n = max(int(round(360.0 / angle_step)), 8)
     t = np.arange(N * n + 1) / n                         # turns done
-    a = a_start + 360.0 * t
-    am = np.mod(a, 360.0)
     zz = np.interp(t / N * u[-1], u, z_grid)
     zz[-1] = z_hi
-    R = shape.centre_radius(am, zz)
     pitches = (zz[n:] - zz[:-n])
+    # a whole turn at each end of the z range: otherwise an angle meets the range's end
+    # only where the helix starts or stops, and the heel and toe faces beyond its last
+    # crossing there go uncut (up to 3.3 mm left on the toe tip for a 12 mm ball)
+    ring = np.arange(1, n + 1) / n
+    a = a_start + 360.0 * np.r_[0.0, ring, 1.0 + t[1:], 1.0 + N + ring]
+    zz = np.r_[z_lo, np.full(n, z_lo), zz[1:], np.full(n, z_hi)]
+    am = np.mod(a, 360.0)
+    R = shape.centre_radius(am, zz)
     a, zz, R = refine(shape, a, zz, R, chord_tol, min(leave_tol, full - scallop),
                       max_refine)
     return a, zz, R, pitches

@@ -133,10 +133,12 @@ class SurfaceDrop:
         # in the end zones the ball rests on the end cloud, and from there on the surface
         ends = np.flatnonzero((z < self.zmin + self.end_depth) | (z > self.zmax - self.end_depth))
         if len(ends):
-            # raised from below the surface's and the mesh's locations: the mesh can lie
-            # outside the surface (chords over a hollow), and a start above the true
-            # location would stay there
-            low = np.where(np.isfinite(best), np.minimum(best, R0), R0)[ends] - self.window
+            # raised from a contact the ball cannot go below (the best settled start;
+            # where none settled, from below the mesh's location: the mesh can lie
+            # outside the surface, and a start above the true location would stay
+            # there).  Raising starts from 2 mm lower on a 1 mm mesh gave the same
+            # locations on 3000 of them, 1.6 times slower.
+            low = np.where(np.isfinite(best), best, R0 - self.window)[ends]
             Rc, uv_c = self._cloud_drop(ex[ends], ey[ends], z[ends], low)
             Rs, good_c = self._settle(ex[ends], ey[ends], z[ends], Rc, uv_c)
             best[ends] = np.maximum(np.maximum(best[ends], Rc), np.where(good_c, Rs, -np.inf))
