@@ -9,11 +9,13 @@ PY := $(VENV)/bin/python
 # Debian packages: FreeCAD and the python3 stack for /usr/bin/python3 (FreeCAD's interpreter).
 APT_PACKAGES := freecad python3-numpy python3-scipy python3-opencv python3-serial \
 	python3-pytest python3-matplotlib python3-hypothesis python3-venv xvfb xauth \
-	python3-dask python3-distributed linuxcnc-uspace python3-threadpoolctl
+	python3-dask python3-distributed linuxcnc-uspace python3-threadpoolctl python3-pytest-xdist
 # FreeCAD's user Mod folder: 0.20/0.21 use the unversioned one; 1.x reads a versioned one.
 MOD_DIRS := $(HOME)/.local/share/FreeCAD/Mod
 DEMO_OUT := $(ROOT)/build/demo
 PYTEST_ARGS ?=
+# test workers (pytest-xdist): a file per worker at a time, the GUI files on one
+TEST_JOBS ?= 2
 
 .PHONY: setup apt venv install-mod demo test bench clean
 
@@ -44,7 +46,7 @@ demo: setup
 	@$(ROOT)/bin/lastwb demo --out "$(DEMO_OUT)"
 
 test: setup
-	@cd $(ROOT) && $(PY) -m pytest tests $(PYTEST_ARGS)
+	@cd $(ROOT) && $(PY) -m pytest tests -n $(TEST_JOBS) --dist loadgroup $(PYTEST_ARGS)
 
 bench: setup
 	@cd $(ROOT) && $(PY) bench/run.py

@@ -24,3 +24,14 @@ def freecad():
 def artifacts():
     os.makedirs(ARTIFACTS, exist_ok=True)
     return ARTIFACTS
+
+
+@pytest.hookimpl(tryfirst=True)           # before xdist's worker reads the groups
+def pytest_collection_modifyitems(config, items):
+    """Under `make test`'s two workers (pytest-xdist, --dist loadgroup): a file's tests
+    stay on one worker (its module fixtures are built once), and the GUI files share
+    one (their FreeCAD windows write the same user preferences)."""
+    for item in items:
+        path = str(item.fspath)
+        group = "gui" if os.sep + "gui" + os.sep in path else os.path.relpath(path, ROOT)
+        item.add_marker(pytest.mark.xdist_group(group))
