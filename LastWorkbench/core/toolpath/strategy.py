@@ -212,9 +212,9 @@ def allowed_pitch(radius, scallop, z_grid, R, rounds=8):
     real cusp across a kink turning 30 deg is that of an arc turning 30 deg over s."""
     R1 = np.gradient(R, z_grid, axis=1)
     slope2 = 1.0 + R1 ** 2
-    dz = np.diff(z_grid)
-    seg = np.arctan2(np.diff(R, axis=1), dz)              # direction of each grid segment
-    sigma = np.c_[np.zeros(len(R)), np.cumsum(np.hypot(np.diff(R, axis=1), dz), axis=1)]
+    dz, dR = np.diff(z_grid), np.diff(R, axis=1)
+    seg = np.arctan2(dR, dz)                              # direction of each grid segment
+    sigma = np.c_[np.zeros(len(R)), np.cumsum(np.hypot(dR, dz), axis=1)]
     # the turning done by arc length: each node's turn spread between the middles of its
     # two segments, summed (T at those middles)
     mids = 0.5 * (sigma[:, 1:] + sigma[:, :-1])

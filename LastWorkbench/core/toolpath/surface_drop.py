@@ -124,7 +124,7 @@ class SurfaceDrop:
         # 0.057 mm lower, the nearest seed on the same side as the mesh's contact)
         ctree, cuv = S.seeds(4)
         ex, ey = np.sin(a), np.cos(a)
-        uv_centre = cuv[self._highest_seed(ctree, ex, ey, z, R0)]
+        uv_centre = cuv[self._rest_on_nearest(ctree, ex, ey, z, R0, 32)[0]]
         m = len(R0)
         R, good = self._settle(np.r_[ex, ex], np.r_[ey, ey], np.r_[z, z], np.r_[R0, R0],
                                np.r_[uv_touch, uv_centre])
@@ -138,8 +138,8 @@ class SurfaceDrop:
             # outside the surface, and a start above the true location would stay
             # there).  Raising starts from 2 mm lower on a 1 mm mesh gave the same
             # locations on 3000 of them, 1.6 times slower.
-            low = np.where(np.isfinite(best), best, R0 - self.window)[ends]
-            Rc, uv_c = self._cloud_drop(ex[ends], ey[ends], z[ends], low)
+            start = np.where(np.isfinite(best), best, R0 - self.window)[ends]
+            Rc, uv_c = self._cloud_drop(ex[ends], ey[ends], z[ends], start)
             Rs, good_c = self._settle(ex[ends], ey[ends], z[ends], Rc, uv_c)
             best[ends] = np.maximum(np.maximum(best[ends], Rc), np.where(good_c, Rs, -np.inf))
             self.stats["at_the_ends"] += len(ends)
@@ -161,26 +161,25 @@ class SurfaceDrop:
         for _ in range(200):
             if not len(act):
                 break
-            _, ii = tree.query(np.c_[R[act] * ex[act], R[act] * ey[act], z[act]], k=k)
-            Rv = self._rest_on_points(tree.data[ii], ex[act], ey[act], z[act])
-            j = np.argmax(Rv, axis=1)
-            rows = np.arange(len(j))
-            up = Rv[rows, j] > R[act] + 1e-9
-            R[act[up]] = Rv[rows, j][up]
-            on[act[up]] = ii[rows, j][up]
+            i, Ri = self._rest_on_nearest(tree, ex[act], ey[act], z[act], R[act], k)
+            up = Ri > R[act] + 1e-9
+            R[act[up]] = Ri[up]
+            on[act[up]] = i[up]
             act = act[up]
         clear = on < 0
         if clear.any():
             on[clear] = tree.query(np.c_[R * ex, R * ey, z][clear])[1]
         return R, cuv[on]
 
-    def _highest_seed(self, tree, ex, ey, z, R0, k=32):
-        """Index of the seed, of the k nearest to the ball centre at R0, on which the
-        ball along the ray rests highest (the ball-on-a-point formula)."""
-        _, ii = tree.query(np.c_[R0 * ex, R0 * ey, z], k=k)
-        X = tree.data[ii]
-        Rv = self._rest_on_points(X, ex, ey, z)
-        return ii[np.arange(len(ii)), np.argmax(Rv, axis=1)]
+    def _rest_on_nearest(self, tree, ex, ey, z, R, k):
+        """Of the k points of `tree` nearest the ball centre at R, the one the ball
+        along each ray rests highest on (the ball-on-a-point formula): (its index, the
+        radius it holds the ball at)."""
+        _, ii = tree.query(np.c_[R * ex, R * ey, z], k=k)
+        Rv = self._rest_on_points(tree.data[ii], ex, ey, z)
+        j = np.argmax(Rv, axis=1)
+        rows = np.arange(len(j))
+        return ii[rows, j], Rv[rows, j]
 
     def _rest_on_points(self, X, ex, ey, z):
         """Centre radius of the ball along each ray resting on each point of X (m, k, 3);
