@@ -4,8 +4,9 @@ cutter-location grid of a real last (issue 6: >= 20x faster, within 0.005 mm).
 The last: the bundled standard last resources/lastdb/running/265M.json, every section
 sampled at 360 points (about 66k triangles).  Grid: angles every 1.25 deg, z every 0.5 mm
 (the figure of FIELD.md).  OpenCAMLib drops only along -Z, so it gets the mesh rotated to
-each angle and a fresh STLSurf each time (what a rotary job with it costs); it runs on
-every `--ocl-every`-th angle (default 16), ours on those same angles and on the full grid.
+each angle and a fresh STLSurf each time (what a rotary job with it costs).  Both run
+the whole grid (about 4.5 min for OpenCAMLib on 2 cores); `--ocl-every N` runs
+OpenCAMLib on every N-th angle only and extrapolates its full-grid time per angle.
 """
 import argparse
 import os
@@ -53,7 +54,7 @@ def clocked(fn):
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--ocl-every", type=int, default=16)
+    ap.add_argument("--ocl-every", type=int, default=1)
     ap.add_argument("--n-angles", type=int, default=360)
     a = ap.parse_args(argv)
     v, f = standard_last_mesh(n_angles=a.n_angles, every=1)
@@ -81,18 +82,23 @@ def main(argv=None):
           f"binning included)")
     print(f"  OpenCAMLib, {len(sub)} angles:  {w_ocl:8.2f} s wall {c_ocl:8.2f} s CPU  ({n_sub / w_ocl:7.0f} CL/s)")
     side = w_ocl / w_sub
-    print(f"  speed ratio side by side, {len(sub)} angles ({n_sub} CLs, both from scratch): {side:6.1f}x wall, "
-          f"{c_ocl / c_sub:6.1f}x CPU  (target >= 20x)  {'ok' if side >= 20 else 'MISSED'}")
-    # OpenCAMLib's cost is per angle (a new STLSurf and kd-tree each), so its full-grid
-    # time is its measured per-angle time times the angles; ours pays the binning once
-    w_ocl_full = w_ocl * len(angles) / len(sub)
-    ratio = w_ocl_full / w_full
-    print(f"  speed ratio, full grid ({n_full} CLs, OpenCAMLib per-angle time x {len(angles)}): "
-          f"{ratio:6.1f}x wall, {c_ocl * len(angles) / len(sub) / c_full:6.1f}x CPU  (target >= 20x)  "
-          f"{'ok' if ratio >= 20 else 'MISSED'}")
+    if a.ocl_every == 1:
+        print(f"  speed ratio, full grid ({n_full} CLs, both measured from scratch): {side:6.1f}x wall, "
+              f"{c_ocl / c_sub:6.1f}x CPU  (target >= 20x)  {'ok' if side >= 20 else 'MISSED'}")
+        ratio = side
+    else:
+        print(f"  speed ratio side by side, {len(sub)} angles ({n_sub} CLs, both from scratch): {side:6.1f}x "
+              f"wall, {c_ocl / c_sub:6.1f}x CPU")
+        # OpenCAMLib's cost is per angle (a new STLSurf and kd-tree each), so its
+        # full-grid time is its per-angle time times the angles; ours bins once
+        w_ocl_full = w_ocl * len(angles) / len(sub)
+        ratio = w_ocl_full / w_full
+        print(f"  speed ratio, full grid ({n_full} CLs, OpenCAMLib extrapolated: its per-angle time x "
+              f"{len(angles)}, {w_ocl_full:.0f} s): {ratio:6.1f}x wall, "
+              f"{c_ocl * len(angles) / len(sub) / c_full:6.1f}x CPU  (target >= 20x)  "
+              f"{'ok' if ratio >= 20 else 'MISSED'}")
     print(f"  max |ours - OpenCAMLib|: {dev:.2e} mm over {int(hit.sum())} CLs (target <= 0.005)  "
           f"{'ok' if dev <= 0.005 else 'MISSED'}")
-    print(f"  OpenCAMLib full grid, extrapolated: {w_ocl_full:.0f} s")
     return ratio, side, dev
 
 

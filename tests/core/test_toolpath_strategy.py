@@ -5,8 +5,9 @@ import pytest
 from LastWorkbench.core.errors import InputError
 from LastWorkbench.core.toolpath.cutter import flat_scallop, scallop_on_centre_curve, stepover_for_scallop
 from LastWorkbench.core.toolpath.post import load_machine
+from LastWorkbench.core.toolpath.moves import cover_path, xyz
 from LastWorkbench.core.toolpath.stock import path_gouge, simulate
-from LastWorkbench.core.toolpath.strategy import allowed_pitch, plan
+from LastWorkbench.core.toolpath.strategy import Pass, allowed_pitch, finishing_helix, plan
 from tests.core.toolpath_meshes import domed, ring_mesh, spheroid
 
 
@@ -103,7 +104,7 @@ def test_domed_cylinder_pitch_gouge_scallop():
     z0, pitch = turn_pitches(fin)
     pb = pitch[(z0 > 12) & (z0 < 26)]
     assert np.all(pb <= flat * 1.0001) and pb.mean() > 0.9 * flat
-    rep, left, _ = simulate(tp, m, n_theta=4, dz=0.1, path_fractions=(0.3, 0.7))
+    rep, left, _ = simulate(tp, m, n_theta=4, dz=0.1)
     assert rep["max_gouge_mm"] <= 0.01 and rep["sim_grid"]["path_points_checked"] > 0
     assert 0.5 * 0.05 < rep["max_scallop_mm"] <= 0.05 * 1.1
     assert rep["machined_fraction"] > 0.85
@@ -124,7 +125,7 @@ def test_convex_meridian_wider_stepover_same_scallop():
     z0, pitch = turn_pitches(tp.passes[-1])
     z0 -= 18.0                                                          # part frame: from the pole
     assert pitch[np.abs(z0) < 4].mean() > flat * (1 + 0.5 * (gain - 1))
-    rep, _, _ = simulate(tp, m, n_theta=3, dz=0.1, path_fractions=())
+    rep, _, _ = simulate(tp, m, n_theta=3, dz=0.1, path_check=False)
     assert rep["max_gouge_mm"] <= 0.01
     assert 0.5 * 0.03 < rep["max_scallop_mm"] <= 0.03 * 1.1
 
@@ -144,8 +145,26 @@ def test_no_dig_where_the_contact_jumps():
     fin = tp.passes[-1]
     lifts = np.flatnonzero((np.diff(fin.a) == 0) & (np.abs(np.diff(fin.R)) > 0.5))
     assert len(lifts) > 10
-    depth, _, n = path_gouge(tp)
+    depth, _, n, h = path_gouge(tp)
     assert n > 3 * len(fin.a) and depth <= 0.01
+
+
+def test_every_move_is_bounded_not_only_where_refine_looks():
+    """The same part: refine checks a quarter, a half and three quarters of each move;
+    between them its helix digs in deeper than the planner's 0.006 mm.  After
+    bound_moves, the bound over the whole of every move (samples 0.155 mm apart plus the
+    ball between them) is within it."""
+    th = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    rings = [np.c_[20 * np.sin(th), 20 * np.cos(th), np.full(72, z)] for z in (0.0, 10.0, 20.0)]
+    rings.append(np.c_[20 * np.sin(th), 20 * np.cos(th), 30 + 6 * np.sin(th)])
+    v, f = ring_mesh(np.array(rings))
+    tp = plan(v, f, 6.0, 0.2, machine(angle_step_deg=4.0), roughing=False)
+    bound, _, n, h = path_gouge(tp)
+    assert bound <= 0.006 + 1e-9 and h < 0.16
+    shape = tp.params["shape"]
+    a, z, R, _ = finishing_helix(shape, 3.0, 0.2, shape.z_range, angle_step=4.0, gouge_tol=np.inf)
+    tp.passes[-1] = Pass("finish", a, z, R, 3000.0)
+    assert path_gouge(tp)[0] > 0.007
 
 
 def test_path_gouge_deepest_first_finds_the_exhaustive_maximum():
@@ -160,18 +179,15 @@ def test_path_gouge_deepest_first_finds_the_exhaustive_maximum():
     rng = np.random.default_rng(3)
     dent = rng.choice(np.flatnonzero((fin.z > -15) & (fin.z < 15)), 40, replace=False)
     fin.R[dent] -= rng.uniform(0.005, 0.08, len(dent))
-    depth, where, n = path_gouge(tp, chunk=7)
-    # exhaustive: the exact ball-to-mesh distance at every point inside every move
+    depth, where, n, h = path_gouge(tp, chunk=7)
+    # exhaustive: the exact ball-to-mesh distance at every sample of every move
     pv, ff = tp.params["mesh_part"]
-    w = np.array([0.125, 0.375, 0.625, 0.875])[None, :]
-    a = np.radians((fin.a[:-1, None] + w * np.diff(fin.a)[:, None]).ravel())
-    z = (fin.z[:-1, None] + w * np.diff(fin.z)[:, None]).ravel()
-    R = (fin.R[:-1, None] + w * np.diff(fin.R)[:, None]).ravel()
-    gap = MeshDistance(pv, ff)(np.c_[R * np.sin(a), R * np.cos(a), z], reach=3.0)
-    exhaustive = float(np.maximum(3.0 - gap, 0.0).max())
+    a, z, R, e = cover_path(fin.a, fin.z, fin.R, 3.0, h)
+    gap = MeshDistance(pv, ff)(xyz(a, z, R), reach=3.0)
+    exhaustive = float((3.0 - gap + e).max())
     assert exhaustive > 0.02                      # the dents do cut in
     assert abs(depth - exhaustive) < 1e-9
-    assert n == len(a)
+    assert n == len(a) and h < 0.16
 
 
 def test_roughing_stepdown_allowance_and_stubs():

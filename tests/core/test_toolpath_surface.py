@@ -161,3 +161,34 @@ def test_parallel_drop_gives_the_same_cutter_locations_and_counts(capsule_drops)
     finally:
         par.close()
     assert par._pool is None
+
+
+def _inside_at_or_above(S, a_deg, z, R, r, reach=5.0, step=0.02):
+    """Deepest the ball comes into S along each ray at R and above (up to `reach`): > 0
+    where the drop is not the first touch from outside."""
+    a = np.radians(a_deg)
+    worst = np.zeros(len(R))
+    for dR in np.arange(0.0, reach, step):
+        c = np.c_[(R + dR) * np.sin(a), (R + dR) * np.cos(a), z]
+        _, X, _, ok = S.closest(c)
+        worst = np.maximum(worst, np.where(ok, r - np.linalg.norm(c - X, axis=1), 0.0))
+    return worst
+
+
+def test_the_ball_rests_on_a_flat_end_face_where_the_mesh_says_it_misses():
+    """A capsule with a flat end face across the axis, meshed within 0.1 mm: where the
+    ball's side meets the face, the mesh's location jumps up to the mesh's tolerance off
+    the surface's in z.  On the surface side of that, the drop from the mesh's
+    neighbourhood rests the ball too low, inside the face (0.0011 mm here before the
+    trace from above, 0.0155 mm on the custom last's heel); the drop must be the first
+    touch of the ball coming down the ray, on every ray near the face."""
+    S = capsule_surface(zs=[-2.0, -2.0, -2.0, 10.0, 30.0, 50.0, 62.0, 68.0, 68.0],
+                        scale=[0.0, 0.55, 1.0, 1.0, 1.0, 1.0, 1.0, 0.9, 0.0])
+    md = DropCutter(*tessellate(S, 0.1)[:2], 3.0, axis=(0.0, 0.0))
+    drop = SurfaceDrop(md, S, 0.1)
+    a, z = np.meshgrid(np.arange(0.0, 360.0, 15.0), np.arange(-5.0, -1.8, 0.01), indexing="ij")
+    a, z = a.ravel(), z.ravel()
+    R = drop.centre_radius(a, z)
+    hit = np.isfinite(R)
+    assert hit.sum() > 0.5 * len(R) and drop.stats["over_jumps"] > 0
+    assert _inside_at_or_above(S, a[hit], z[hit], R[hit], 3.0).max() < 1e-4

@@ -100,13 +100,14 @@ def spheroid(a=15.0, b=25.0, m=120, n_rings=60):
     return ring_mesh(rings)
 
 
-def capsule_surface(radius=20.0, length=60.0, nu=12, wobble=3.0):
+def capsule_surface(radius=20.0, length=60.0, nu=12, wobble=3.0, zs=None, scale=None):
     """Periodic cubic in u (nu poles on a circle, a wobble around so the bending varies),
-    clamped in v, both end rows collapsed on the axis: closed like a skinned last."""
+    clamped in v, both end rows collapsed on the axis: closed like a skinned last.
+    `zs` and `scale`: the pole rows' z and radius factors (9 each)."""
     th = 2 * np.pi * np.arange(nu) / nu
     rows = []
-    zs = [-8.0, -8.0, -2.0, 10.0, 30.0, 50.0, length + 2.0, length + 8.0, length + 8.0]
-    scale = [0.0, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 0.9, 0.0]
+    zs = zs or [-8.0, -8.0, -2.0, 10.0, 30.0, 50.0, length + 2.0, length + 8.0, length + 8.0]
+    scale = scale or [0.0, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 0.9, 0.0]
     for z, s in zip(zs, scale):
         rho = s * (radius + wobble * np.cos(3 * th) * (z > 0) * (z < length))
         rows.append(np.c_[rho * np.cos(th), rho * np.sin(th), np.full(nu, z)])

@@ -21,6 +21,8 @@ finds the few path pieces near each ray.
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .moves import cover_path, xyz
+
 # -- the centre path ----------------------------------------------------------------------
 
 
@@ -28,27 +30,18 @@ def path_samples(passes, step=0.25, ops=("finish",)):
     """Ball centres along the feed moves of the passes whose op is in `ops`, sampled in
     joint space (a, z, R linear per move, as the control interpolates) at most `step` mm
     apart.  Returns (xyz (n, 3), link (n,) bool: sample i and i + 1 are one move's ends)."""
-    xyz, link = [], []
+    pts, link = [], []
     for p in passes:
         if p.op not in ops or len(p.a) < 2:
             continue
-        a, z, R = np.radians(p.a), p.z, p.R
-        da, dz, dR = np.diff(a), np.diff(z), np.diff(R)
-        Rm = np.maximum(0.5 * (R[1:] + R[:-1]), 0.0)
-        L = np.sqrt((Rm * da) ** 2 + dz ** 2 + dR ** 2)
-        m = np.maximum(np.ceil(L / step).astype(np.int64), 1)
-        k = np.repeat(np.arange(len(m)), m)
-        t = (np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)) / m[k]
-        aa = np.r_[a[k] + t * da[k], a[-1]]
-        zz = np.r_[z[k] + t * dz[k], z[-1]]
-        RR = np.r_[R[k] + t * dR[k], R[-1]]
-        xyz.append(np.c_[RR * np.sin(aa), RR * np.cos(aa), zz])
-        lk = np.ones(len(aa), bool)
+        a, z, R, _ = cover_path(p.a, p.z, p.R, 0.0, step)
+        pts.append(xyz(a, z, R))
+        lk = np.ones(len(a), bool)
         lk[-1] = False
         link.append(lk)
-    if not xyz:
+    if not pts:
         return np.zeros((0, 3)), np.zeros(0, bool)
-    return np.vstack(xyz), np.concatenate(link)
+    return np.vstack(pts), np.concatenate(link)
 
 
 # -- the design surface: normals and meridians --------------------------------------------

@@ -9,11 +9,17 @@ else its mesh, in the part frame:
   on `n_theta` meridians, against the swept volume of the ball (envelope.py: exact for
   the sampled centre path; the cusps refined to a few 1e-4 mm).  This gives the scallop,
   the PNG map and a gouge figure on the meridians.
-- A gouge bound over the whole finishing path, between the meridians too: at points
-  inside every move (`path_fractions`) the true cutter location R* of the ball on the
-  last (the exact drop-cutter) is compared with the path's radius R.  R* - R bounds the
-  depth by which the tool (ball and shank: the drop is a translation of the whole tool)
-  enters the last; where it exceeds 1e-3 mm the exact ball-to-mesh distance replaces it.
+- A gouge bound over the whole finishing path, between the meridians too: samples at
+  most 0.155 mm apart (6 mm ball) along every move, its ends included (moves.py).  On
+  the B-spline, each sample's depth is the ball's exact distance to the surface (not
+  the drop-cutter's R* - R: a contact the drop missed would go unseen; R* - R only
+  where the closest point does not settle, a few centres at the heel point); on a mesh,
+  R* - R of the exact mesh drop-cutter bounds it, replaced by the exact distance where
+  over 1e-3 mm.  Plus each move's margin (the ball between two samples: 0.001 mm), this
+  bounds every point of every move, not only the sampled ones.  The shank (as wide as
+  the ball, above it along the ray) is clear at every cutter location, which the
+  drop-cutter finds coming from outside, and the planner bounds R* - R, the whole
+  tool's depth, over every move (strategy.bound_moves).
 
 Not every surface point can be reached by a radial cutter; those are reported apart,
 with their area, and left out of the scallop figure (never out of the gouge):
@@ -29,6 +35,7 @@ Why by hand: no library simulates a rotary 4-axis ball-end cut.
 import numpy as np
 
 from .envelope import MeshDistance, SweptBall, face_normals, meridian_segments, path_samples, profile
+from .moves import cover_path, spacing_for_margin, xyz
 from .post import move_table
 from .surface_drop import mesh_reach
 
@@ -61,8 +68,12 @@ def shadowed(shape, dist, P, N, r, stubs, tol=2e-3, k=8):
     """True where the tool touching at P (ball centre c = P + r N) cannot be there: the
     ball at c, or at one of `k` points of its radial line out to where the drop-cutter of
     the protected shape first touches, cuts into the last or a stub (the balls along
-    that line sweep the whole tool, shank included).  A wall met at the ball's equator
-    (an end face across the axis) is only grazed and does not count."""
+    that line sweep the whole tool, shank included), by more than `tol`.  On a mesh
+    (tol 2e-3) a wall met at the ball's equator (an end face across the axis) is only
+    grazed and does not count; on the B-spline (1e-4, simulate) the drop-cutter stops
+    the ball where it first touches such a wall, and the face below, which the ball
+    could reach only by cutting 0.002 mm into the wall on its way (the custom last's
+    heel back, 0.033 mm left on it), is no more reachable than any other."""
     c = P + r * N
     out = dist(c, reach=r) < r - tol                 # the ball there cuts in elsewhere
     rest = np.flatnonzero(~out)
@@ -91,59 +102,101 @@ def shadowed(shape, dist, P, N, r, stubs, tol=2e-3, k=8):
     return out
 
 
-def path_gouge(toolpath, fractions=(0.125, 0.375, 0.625, 0.875), flag=1e-3, dist=None, chunk=5_000):
-    """Largest depth of the tool into the last over the finishing moves (see the module
-    docstring), and where: (depth mm, (a, z, R) of the worst point, points checked)."""
+def reach_distance(surface, mesh_distance):
+    """Distance from points to the last, as the drop-cutter sees it: to the B-spline
+    where there is one and its closest point settles (the mesh is only within its
+    tolerance of it: at the custom last's heel back, balls the drop rests 2.6 mm
+    higher, on the surface, cleared the mesh), else to the mesh."""
+    if surface is None:
+        return mesh_distance
+
+    def distance(points, reach):
+        _, X, _, ok = surface.closest(points)
+        d = np.linalg.norm(points - X, axis=1)
+        if not ok.all():
+            d[~ok] = mesh_distance(points[~ok], reach=reach)
+        return d
+    return distance
+
+
+def path_gouge(toolpath, spacing=None, margin=1e-3, flag=1e-3, dist=None, chunk=5_000):
+    """A bound on the depth of the tool into the last over the whole of every finishing
+    move (moves.py: samples at most `spacing` apart, by default the spacing whose margin
+    is `margin`, the moves' ends included; see also the module docstring).  Returns
+    (bound mm, (a, z, R) of the worst sample, samples checked, spacing).
+
+    On the B-spline every sample's depth is its exact distance to the surface: the
+    drop-cutter's R* is not trusted to find every contact (a missed ridge gives R* too
+    low and R* - R = 0 at a location that sits in the last).  On a mesh (the mesh
+    drop-cutter is exact) R* - R bounds the depth, and exact distances are taken only
+    where it is over `flag`, deepest first."""
     drop = toolpath.params.get("drop")
     surface = toolpath.params.get("surface_part")
     pv, f = toolpath.params["mesh_part"]
     r = toolpath.tool.radius
+    h = float(spacing or spacing_for_margin(r, margin))
+    dist = dist or MeshDistance(pv, f)
+
+    def depth_exact(a, z, R):
+        # to the design surface where its closest point is found, else the drop-cutter's
+        # bound R* - R (on the custom last's heel point, where the surface's rows meet,
+        # Newton does not settle for a few centres; the mesh there, only within its
+        # tolerance of the surface, made 0.012 mm of a ball that touches), and on a
+        # mesh alone the exact distance to it
+        c = xyz(a, z, R)
+        depth = np.full(len(c), np.nan)
+        ok = np.zeros(len(c), bool)
+        if surface is not None:
+            _, X, _, ok = surface.closest(c)
+            depth[ok] = r - np.linalg.norm(c[ok] - X[ok], axis=1)
+            if not ok.all():
+                depth[~ok] = drop.centre_radius(np.mod(a[~ok], 360.0), z[~ok]) - R[~ok]
+        else:
+            depth = r - dist(c, reach=r)
+        return depth
+
     if drop is None:
         from .droptool import DropCutter
         drop = DropCutter(pv, f, r, axis=(0.0, 0.0))
     worst, where, n = 0.0, None, 0
-    w = np.asarray(fractions, float)[None, :]
     for p in toolpath.passes:
-        if p.op != "finish" or len(p.a) < 2 or not len(w[0]):
+        if p.op != "finish" or len(p.a) < 2:
             continue
-        a = (p.a[:-1, None] + w * np.diff(p.a)[:, None]).ravel()
-        z = (p.z[:-1, None] + w * np.diff(p.z)[:, None]).ravel()
-        R = (p.R[:-1, None] + w * np.diff(p.R)[:, None]).ravel()
-        depth = drop.centre_radius(np.mod(a, 360.0), z) - R
+        a, z, R, e = cover_path(p.a, p.z, p.R, r, h)
         n += len(a)
-        # the ball's depth into the last is at most R* - R (moving it out by that much
-        # lifts it clear), so the exact distances are taken deepest first, and only
-        # while R* - R still exceeds the deepest cut found: the maximum is the same as
-        # from every point, at a fraction of the distance queries
-        hi = np.flatnonzero(depth > max(flag, worst))
-        hi = hi[np.argsort(-depth[hi], kind="stable")]
-        found, lo = worst, 0
-        while lo < len(hi) and depth[hi[lo]] > found:
-            idx = hi[lo:lo + chunk]
-            lo += chunk
-            ar = np.radians(a[idx])
-            c = np.c_[R[idx] * np.sin(ar), R[idx] * np.cos(ar), z[idx]]
-            # to the design surface where its closest point is found (the mesh is only
-            # within its tolerance of it), else to the mesh
-            gap = np.full(len(c), np.nan)
-            ok = np.zeros(len(c), bool)
-            if surface is not None:
-                _, X, _, ok = surface.closest(c)
-                gap[ok] = np.linalg.norm(c[ok] - X[ok], axis=1)
-            if not ok.all():
-                dist = dist or MeshDistance(pv, f)
-                gap[~ok] = dist(c[~ok], reach=r)
-            depth[idx] = np.maximum(r - gap, 0.0)
-            found = max(found, float(depth[idx].max()))
-        depth[hi[lo:]] = np.minimum(depth[hi[lo:]], found)     # skipped: at most `found` deep
-        k = int(np.argmax(depth))
-        if depth[k] > worst:
-            worst, where = float(depth[k]), (float(a[k]), float(z[k]), float(R[k]))
-    return worst, where, n
+        if surface is not None:
+            step = 20 * chunk
+            depth = np.concatenate([depth_exact(a[lo:lo + step], z[lo:lo + step], R[lo:lo + step])
+                                    for lo in range(0, len(a), step)])
+            bound = depth + e
+        else:
+            bound = _mesh_bound(drop, depth_exact, a, z, R, e, flag, worst, chunk)
+        k = int(np.argmax(bound))
+        if bound[k] > worst:
+            worst, where = float(bound[k]), (float(a[k]), float(z[k]), float(R[k]))
+    return worst, where, n, h
+
+
+def _mesh_bound(drop, depth_exact, a, z, R, e, flag, found, chunk):
+    """The bound per sample on a mesh: R* - R plus the margin, the exact depth in its
+    place deepest first while the bound is still over the deepest found (the maximum
+    is the same as from every point, at a fraction of the distance queries)."""
+    depth = drop.centre_radius(np.mod(a, 360.0), z) - R
+    bound = depth + e
+    hi = np.flatnonzero((depth > flag) & (bound > found))
+    hi = hi[np.argsort(-bound[hi], kind="stable")]
+    lo = 0
+    while lo < len(hi) and bound[hi[lo]] > found:
+        idx = hi[lo:lo + chunk]
+        lo += chunk
+        bound[idx] = np.minimum(bound[idx], depth_exact(a[idx], z[idx], R[idx]) + e[idx])
+        found = max(found, float(bound[idx].max()))
+    bound[hi[lo:]] = np.minimum(bound[hi[lo:]], found)     # skipped: at most `found`
+    return bound
 
 
 def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughing=False,
-             path_fractions=(0.125, 0.375, 0.625, 0.875), step=0.25):
+             path_check=True, step=0.25):
     """Measure the finishing pass (and the roughing passes with include_roughing: they
     stay the allowance above) against the last: `dz` is the spacing of the surface
     samples along each meridian (mm), `step` the longest straight piece of the centre
@@ -176,7 +229,8 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
     if target and shape is not None:
         sus = np.flatnonzero((code == 0) & (left > 1.1 * target))
         if len(sus):
-            code[sus[shadowed(shape, dist, P[sus], N[sus], r, stubs)]] = 4
+            code[sus[shadowed(shape, reach_distance(surface, dist), P[sus], N[sus], r, stubs,
+                             tol=2e-3 if surface is None else 1e-4)]] = 4
     fin = code == 0
     finite = np.isfinite(left)
     gouge_m = float(max(0.0, -left[finite].min())) if finite.any() else 0.0
@@ -184,10 +238,10 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
     if gouge_m > 0:
         k = int(np.flatnonzero(finite)[np.argmin(left[finite])])
         gouge_m_at = (float(theta[j_all[k]]), float(P[k, 2]))
-    if path_fractions:
-        gouge_p, gouge_at, n_checked = path_gouge(toolpath, path_fractions, dist=dist)
+    if path_check:
+        gouge_p, gouge_at, n_checked, spacing = path_gouge(toolpath, dist=dist)
     else:
-        gouge_p, gouge_at, n_checked = 0.0, None, 0
+        gouge_p, gouge_at, n_checked, spacing = 0.0, None, 0, None
     sc = np.where(finite, left, np.inf)[fin]
     total = float(area.sum())
     excluded = {REASONS[c]: {"area_mm2": float(area[code == c].sum()),
@@ -209,9 +263,9 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
         "not_machined": excluded,
         "surface_samples": int(len(P)),
         "sim_grid": {"meridians": n_theta, "sample_mm": dz, "path_step_mm": step,
-                     "path_points_checked": n_checked,
+                     "path_points_checked": n_checked, "path_check_spacing_mm": spacing,
                      "method": "material along the surface normal against the swept ball; "
-                               "gouge also bounded along every finishing move"},
+                               "gouge also bounded over the whole of every finishing move"},
         "cycle_time_s": float(move_table(toolpath, machine)["t"].sum() * 60.0),
     }
     grid, zg = _map(j_all, P[:, 2], left, code, n_theta, max(dz, 0.1))

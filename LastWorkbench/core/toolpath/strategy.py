@@ -14,7 +14,9 @@ needs a narrower one, and steep heel/toe flanks a smaller axial pitch for the sa
 surface distance.  Along the helix, cutter locations are inserted where the linear move
 between two of them would dig in by more than `chord_tol` or leave more than `leave_tol`
 (checked at a quarter, the middle and three quarters of each move); where the true
-cutter location jumps (the heel and toe ends) the move is lifted over the jump.
+cutter location jumps (the heel and toe ends) the move is lifted over the jump.  Last,
+the tool's depth is bounded over the whole of every move (moves.py: samples 0.155 mm
+apart and the ball between them), and moves over `gouge_tol` are split or lifted.
 
 Roughing: helical layers from the blank down, each at most `stepdown` deeper than the
 last, never below the surface offset by the allowance (the drop-cutter of a ball
@@ -27,6 +29,7 @@ import numpy as np
 from ..errors import InputError
 from .cutter import BallCutter, flat_scallop, stepover_for_scallop
 from .droptool import DropCutter, check_mesh, stub_centre_radius
+from .moves import cover_moves, spacing_for_margin
 from .parallel import ParallelDrop
 from .surface_drop import SurfaceDrop
 
@@ -257,7 +260,7 @@ def pitch_grid(shape, a_grid, z_lo, z_hi, dz=0.5, fine=0.05, steep=0.5, pad=2):
 
 def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0.004,
                     leave_tol=None, a_start=0.0, min_pitch_fraction=0.02, max_refine=8,
-                    cusp_share=0.85, grid_dz=0.5):
+                    cusp_share=0.85, grid_dz=0.5, gouge_tol=0.006):
     """The finishing helix: (a, z, R) arrays and the pitch between turns.
 
     The scallop budget is shared: the moves along the helix may stand off the true
@@ -265,6 +268,9 @@ def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0
     a cusp, and the pitch is chosen for `cusp_share` of the scallop (85 %): the cusp
     relation uses the curvature of a 5 deg x 0.5 mm grid, and on a real last about one
     sample in a thousand sat more than 10 % over a cusp planned at 92 %.
+
+    `gouge_tol` bounds the tool's depth over every move (bound_moves): 0.006 mm, under
+    the issue's 0.01 with room for the surface drop's own error.
 
     Every angle needs its own pitch at each z; the helix takes at each z the smallest
     over the angles (its turn density is the largest, u(z) = integral dz / min_a P), so
@@ -309,6 +315,8 @@ def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0
     R = shape.centre_radius(am, zz)
     a, zz, R = refine(shape, a, zz, R, chord_tol, min(leave_tol, full - scallop),
                       max_refine)
+    # the moves' depth bounded over their whole length, not only where refine looked
+    a, zz, R = bound_moves(shape, a, zz, R, radius, gouge_tol)
     return a, zz, R, pitches
 
 
@@ -366,6 +374,69 @@ def refine(shape, a, z, R, chord_tol, leave_tol, max_rounds=8):
         todo = np.sort(np.r_[shift, shift + 1])     # shift[i] + 1 < shift[i + 1]
         mid = Rq[bad][:, ::2].ravel()
     return a, z, R
+
+
+def bound_moves(shape, a, z, R, radius, tol, margin=1e-3, rounds=6):
+    """Make the bound of moves.py, over the whole of every move, at most `tol`: moves
+    whose samples (at most spacing_for_margin apart) reach deeper are split at their
+    deepest sample, and those still too deep after `rounds` splits are lifted over it
+    (as in refine: up, across at the highest true location on the move's samples, down).
+
+    refine's checks at a quarter, a half and three quarters of a move miss what lies
+    between them: at the custom last's heel end, where the true location jumps 2.1 mm
+    within 0.014 mm of z, 0.0139 mm between them for a 6 mm ball at 0.02 mm."""
+    h = spacing_for_margin(radius, margin)
+    todo = np.arange(len(a) - 1)
+    for rnd in range(rounds + 1):
+        if not len(todo):
+            break
+        k, t, e = cover_moves(a[todo], z[todo], R[todo], a[todo + 1], z[todo + 1], R[todo + 1],
+                              radius, h)
+        if not len(k):
+            break
+        g = todo[k]
+        aq, zq = a[g] + t * (a[g + 1] - a[g]), z[g] + t * (z[g + 1] - z[g])
+        Rq = shape.centre_radius(np.mod(aq, 360.0), zq)
+        over = Rq - (R[g] + t * (R[g + 1] - R[g])) + e[k]
+        # per move: its deepest sample
+        order = np.lexsort((-over, k))
+        first = order[np.r_[True, k[order][1:] != k[order][:-1]]]
+        bad = first[over[first] > tol]
+        if not len(bad):
+            break
+        moves = g[bad]
+        if rnd == rounds:
+            a, z, R = _lift(shape, a, z, R, moves, radius, h, g, Rq)
+            break
+        a = np.insert(a, moves + 1, aq[bad])
+        z = np.insert(z, moves + 1, zq[bad])
+        R = np.insert(R, moves + 1, Rq[bad])
+        shift = moves + np.arange(len(moves))
+        todo = np.sort(np.r_[shift, shift + 1])
+    return a, z, R
+
+
+def _lift(shape, a, z, R, moves, radius, h, g, Rq):
+    """Lift each of `moves` over its jump: the move across at `top`, the highest true
+    location on the samples of the sloped move and of the level one (not the same
+    samples: a level move is shorter in joint space), and its ends."""
+    top = np.maximum(R[moves], R[moves + 1])
+    on = np.isin(g, moves)
+    np.maximum.at(top, np.searchsorted(moves, g[on]), Rq[on])
+    for _ in range(4):          # the level move's samples move a little as top rises
+        k2, t2, _ = cover_moves(a[moves], z[moves], top, a[moves + 1], z[moves + 1], top, radius, h)
+        if not len(k2):
+            break
+        m = moves[k2]
+        R2 = shape.centre_radius(np.mod(a[m] + t2 * (a[m + 1] - a[m]), 360.0),
+                                 z[m] + t2 * (z[m + 1] - z[m]))
+        if not (R2 > top[k2]).any():
+            break
+        np.maximum.at(top, k2, R2)
+    ins = np.repeat(moves + 1, 2)
+    return (np.insert(a, ins, np.ravel(np.c_[a[moves], a[moves + 1]])),
+            np.insert(z, ins, np.ravel(np.c_[z[moves], z[moves + 1]])),
+            np.insert(R, ins, np.ravel(np.c_[top, top])))
 
 
 # -- roughing ---------------------------------------------------------------------------

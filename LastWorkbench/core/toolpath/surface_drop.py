@@ -33,8 +33,17 @@ first rests on the `end cloud`, surface points `cloud_spacing` apart on the surf
 among them and sits at most ~spacing^2 / 8r too deep between them (0.001 mm at 0.2 mm
 for a 10 mm ball); then the search from the point it rests on settles it on the
 surface.  The location is the largest of all (0.0001 mm into that heel at most, on
-5000 locations of a plan's helix).  `stats` counts the locations taken from the
-surface, those where the mesh's stood, and those in the end zones.
+5000 locations of a plan's helix).
+
+Two checks follow, each on what the local searches cannot see.  In the end zones,
+where the ball's side meets an end face, the mesh's jump of the location can sit on
+the other side of the surface's: where the drop of a ball larger by the window on the
+mesh (an upper bound) is a millimetre or more above the location, the ball comes down
+the ray from there by sphere tracing (_over_jumps).  Everywhere, the ball must be clear
+of the surface: where the surface point closest to its centre is nearer than r, the
+search restarts from it (_clear_elsewhere).  `stats` counts the locations taken from
+the surface, those where the mesh's stood, those in the end zones, and those the two
+checks moved.
 
 Why by hand: no library drops a cutter on a B-spline surface.
 """
@@ -62,12 +71,14 @@ class SurfaceDrop:
         self.window = mesh_reach(mesh_tolerance)
         self.iterations = int(iterations)
         self.facing = float(facing)       # least cosine of the contact normal to the ray
-        self.stats = {"on_surface": 0, "from_mesh": 0, "at_the_ends": 0}
+        self.stats = {"on_surface": 0, "from_mesh": 0, "at_the_ends": 0, "over_jumps": 0,
+                      "cleared_elsewhere": 0}
         # the end zones: ball centres within end_depth (in z) of the last's ends
         self.zmin, self.zmax = float(mesh_drop.v[:, 2].min()), float(mesh_drop.v[:, 2].max())
         self.end_depth = float(end_depth)
         self.cloud_spacing = float(cloud_spacing)
         self._cloud = None
+        self._big = None
 
     def prepare(self):
         """Build the seed trees and the end cloud now (parallel.py forks workers that
@@ -75,6 +86,7 @@ class SurfaceDrop:
         self.surface.seeds()
         self.surface.seeds(4)
         self.end_cloud()
+        self.big_ball()
 
     def end_cloud(self):
         """(k-d tree, uv) of surface points `cloud_spacing` apart (Surface.even_samples)
@@ -143,10 +155,92 @@ class SurfaceDrop:
             Rs, good_c = self._settle(ex[ends], ey[ends], z[ends], Rc, uv_c)
             best[ends] = np.maximum(np.maximum(best[ends], Rc), np.where(good_c, Rs, -np.inf))
             self.stats["at_the_ends"] += len(ends)
+            best[ends] = self._over_jumps(np.degrees(a[ends]), ex[ends], ey[ends], z[ends], best[ends])
+        best = self._clear_elsewhere(ex, ey, z, best)
         ok = np.isfinite(best)
         self.stats["on_surface"] += int(ok.sum())
         self.stats["from_mesh"] += int((~ok).sum())
         return np.where(ok, best, R0)
+
+    def big_ball(self):
+        """The mesh drop-cutter of a ball `window` larger: the surface is within the
+        window of the mesh, so where the ball touches the surface the larger one
+        touches the mesh, and its location is at or above the surface's."""
+        if self._big is None:
+            from .droptool import DropCutter
+            self._big = DropCutter(self.mesh.v, self.mesh.f, self.r + self.window, axis=self.axis)
+        return self._big
+
+    def _over_jumps(self, a_deg, ex, ey, z, best, jump=1.0, iterations=300, tol=1e-4):
+        """Where the location jumps (the ball's side meets an end face: the heel's back,
+        the toe's tip), the surface's jump can sit up to the mesh's tolerance off the
+        mesh's, and the ball then rests on the face's rim, millimetres above any start
+        (the custom last's heel back: 0.0155 mm into it at z -1.545 for a 6 mm ball, the
+        drop at 16.19 mm where the ball clears only at 19.30).  The larger ball's
+        location bounds the surface's from above (big_ball); where it is over `jump`
+        above the search's, the ball comes down the ray from there by sphere tracing
+        (steps of the distance to the surface less r, so no contact is stepped over),
+        and the search settles it where it first touches.  Where it is still stepping
+        down a face it grazes after `iterations`, it stays there: within the last step
+        of touching, on the safe side."""
+        S, r = self.surface, self.r
+        top = self.big_ball().centre_radius(a_deg, z)
+        idx = np.flatnonzero(np.isfinite(top) & (top > np.where(np.isfinite(best), best, -np.inf) + jump))
+        if not len(idx):
+            return best
+        ex, ey, z = ex[idx], ey[idx], z[idx]
+        R = top[idx] + 1e-6
+        centre = lambda k: np.c_[R[k] * ex[k], R[k] * ey[k], z[k]]
+        floor = np.where(np.isfinite(best[idx]), best[idx], -np.inf)
+        act = np.arange(len(R))
+        hit = np.zeros(len(R), bool)
+        foot = np.zeros((len(R), 2))
+        for _ in range(iterations):
+            if not len(act):
+                break
+            uv, X, _, _ = S.closest(centre(act))
+            gap = np.linalg.norm(centre(act) - X, axis=1) - r
+            near = gap < tol
+            hit[act[near]] = True
+            foot[act[near]] = uv[near]
+            R[act[~near]] -= gap[~near]
+            act = act[~near & (R[act] > floor[act])]
+        hit[act] = True
+        foot[act] = S.closest(centre(act))[0]
+        h = np.flatnonzero(hit & (R > floor))
+        if len(h):
+            Rs, good = self._settle(ex[h], ey[h], z[h], R[h], foot[h])
+            # the search may slide to a lower contact: the first touch is what holds
+            Rh = np.where(good & (Rs > R[h] - 0.01), Rs, R[h])
+            best[idx[h]] = np.maximum(best[idx[h]], Rh)
+            self.stats["over_jumps"] += len(h)
+        return best
+
+    def _clear_elsewhere(self, ex, ey, z, best, rounds=3, tol=1e-6):
+        """The ball where its search settled must not be inside the surface anywhere:
+        where the surface point closest to its centre (Surface.closest, from the seeds:
+        global among them) is nearer than r, it rests on a ridge neither start found,
+        and the search from that point settles it there.  On the custom last's toe, 18
+        of 32,100 locations of a 6 mm ball sat up to 0.020 mm into a ridge 3.6 units of
+        v from the one both starts took.  Costs about a tenth of the search."""
+        S, r = self.surface, self.r
+        for _ in range(rounds):
+            idx = np.flatnonzero(np.isfinite(best))
+            if not len(idx):
+                break
+            c = np.c_[best[idx] * ex[idx], best[idx] * ey[idx], z[idx]]
+            uv, X, _, found = S.closest(c)
+            inside = found & (np.linalg.norm(c - X, axis=1) < r - tol)
+            if not inside.any():
+                break
+            i = idx[inside]
+            Rn, good = self._settle(ex[i], ey[i], z[i], best[i], uv[inside])
+            up = good & (Rn > best[i])
+            if not up.any():
+                break
+            best[i[up]] = Rn[up]
+            self.stats["cleared_elsewhere"] += int(up.sum())
+        return best
 
     def _cloud_drop(self, ex, ey, z, R0, k=64):
         """The ball along each ray resting on the end cloud, from R0: raised
