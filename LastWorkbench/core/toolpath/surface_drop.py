@@ -171,20 +171,23 @@ class SurfaceDrop:
             self._big = DropCutter(self.mesh.v, self.mesh.f, self.r + self.window, axis=self.axis)
         return self._big
 
-    def _over_jumps(self, a_deg, ex, ey, z, best, jump=1.0, iterations=300, tol=1e-4):
+    def _over_jumps(self, a_deg, ex, ey, z, best, jump=1.0, iterations=150, tol=1e-4):
         """Where the location jumps (the ball's side meets an end face: the heel's back,
         the toe's tip), the surface's jump can sit up to the mesh's tolerance off the
         mesh's, and the ball then rests on the face's rim, millimetres above any start
         (the custom last's heel back: 0.0155 mm into it at z -1.545 for a 6 mm ball, the
         drop at 16.19 mm where the ball clears only at 19.30).  The larger ball's
         location bounds the surface's from above (big_ball); where it is over `jump`
-        above the search's, the ball comes down the ray from there by sphere tracing
-        (steps of the distance to the surface less r, so no contact is stepped over),
+        and a window more above the search's, the ball comes down the ray from there by
+        sphere tracing (steps of the distance to the surface less r, over-relaxed and
+        checked, so no contact is stepped over),
         and the search settles it where it first touches.  Where it is still stepping
         down a face it grazes after `iterations`, it stays there: within the last step
         of touching, on the safe side."""
         S, r = self.surface, self.r
         top = self.big_ball().centre_radius(a_deg, z)
+        # the larger ball sits a window or more above anyway: a jump is beyond that
+        jump = jump + 2.0 * self.window
         idx = np.flatnonzero(np.isfinite(top) & (top > np.where(np.isfinite(best), best, -np.inf) + jump))
         if not len(idx):
             return best
@@ -195,16 +198,26 @@ class SurfaceDrop:
         act = np.arange(len(R))
         hit = np.zeros(len(R), bool)
         foot = np.zeros((len(R), 2))
+        # over-relaxed: a step of 1.6 gaps, kept where the sphere clear at its end
+        # overlaps the last one (so nothing lies between), else back to one gap
+        last = np.zeros(len(R))               # the gap at the previous point
         for _ in range(iterations):
             if not len(act):
                 break
             uv, X, _, _ = S.closest(centre(act))
             gap = np.linalg.norm(centre(act) - X, axis=1) - r
-            near = gap < tol
+            prev = last[act]
+            back = (prev > 0) & (gap + prev < 1.6 * prev)   # stepped past what was clear
+            near = (gap < tol) & ~back
             hit[act[near]] = True
             foot[act[near]] = uv[near]
-            R[act[~near]] -= gap[~near]
+            go = ~near & ~back
+            R[act[back]] += 0.6 * prev[back]                # to the safe step of one gap
+            last[act[back]] = 0.0
+            R[act[go]] -= 1.6 * gap[go]
+            last[act[go]] = gap[go]
             act = act[~near & (R[act] > floor[act])]
+        R[act] += 0.6 * last[act]            # the last step unchecked: back to a safe one
         hit[act] = True
         foot[act] = S.closest(centre(act))[0]
         h = np.flatnonzero(hit & (R > floor))
