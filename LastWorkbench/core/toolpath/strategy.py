@@ -356,11 +356,7 @@ def refine(shape, a, z, R, chord_tol, leave_tol, max_rounds=8):
             k = todo[deep]
             if len(k):
                 top = np.maximum(np.maximum(R[k], R[k + 1]), Rq[deep].max(axis=1))
-                # points k' = (a_k, z_k, top) and (a_k+1, z_k+1, top) between k and k + 1
-                ins = np.repeat(k + 1, 2)
-                a = np.insert(a, ins, np.ravel(np.c_[a[k], a[k + 1]]))
-                z = np.insert(z, ins, np.ravel(np.c_[z[k], z[k + 1]]))
-                R = np.insert(R, ins, np.ravel(np.c_[top, top]))
+                a, z, R = _insert_level(a, z, R, k, top)
             break
         k = todo[bad]
         if not len(k):
@@ -433,9 +429,15 @@ def _lift(shape, a, z, R, moves, radius, h, g, Rq):
         if not (R2 > top[k2]).any():
             break
         np.maximum.at(top, k2, R2)
-    ins = np.repeat(moves + 1, 2)
-    return (np.insert(a, ins, np.ravel(np.c_[a[moves], a[moves + 1]])),
-            np.insert(z, ins, np.ravel(np.c_[z[moves], z[moves + 1]])),
+    return _insert_level(a, z, R, moves, top)
+
+
+def _insert_level(a, z, R, k, top):
+    """Moves k lifted to `top`: the points (a_k, z_k, top) and (a_k+1, z_k+1, top)
+    inserted between k and k + 1 (up, across, down)."""
+    ins = np.repeat(k + 1, 2)
+    return (np.insert(a, ins, np.ravel(np.c_[a[k], a[k + 1]])),
+            np.insert(z, ins, np.ravel(np.c_[z[k], z[k + 1]])),
             np.insert(R, ins, np.ravel(np.c_[top, top])))
 
 

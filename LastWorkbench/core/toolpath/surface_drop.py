@@ -204,8 +204,9 @@ class SurfaceDrop:
         for _ in range(iterations):
             if not len(act):
                 break
-            uv, X, _, _ = S.closest(centre(act))
-            gap = np.linalg.norm(centre(act) - X, axis=1) - r
+            c = centre(act)
+            uv, X, _, _ = S.closest(c)
+            gap = np.linalg.norm(c - X, axis=1) - r
             prev = last[act]
             back = (prev > 0) & (gap + prev < 1.6 * prev)   # stepped past what was clear
             near = (gap < tol) & ~back
