@@ -72,6 +72,51 @@ def test_closest_point_is_the_foot_of_the_normal():
     assert np.einsum("ij,ij->i", NQ, fn).min() > 0.9
 
 
+def _grid_distance(S, c, end, n_u=720, n_v=150):
+    """The least distance from each c to a fine grid near the closed end (reference)."""
+    vb = S.v_range[end]
+    span = np.diff(S.v_knots[:2] if end == 0 else S.v_knots[-2:])[0]
+    v = vb + (1 - 2 * end) * span * np.r_[0.0, np.geomspace(1e-6, 1.0, n_v)]
+    U, V = np.meshgrid(np.linspace(0, 1, n_u, endpoint=False), v)
+    X = S(U.ravel(), V.ravel())
+    return np.array([np.linalg.norm(X - p, axis=1).min() for p in c])
+
+
+def test_closest_point_at_a_pole_is_found_and_trusted_only_where_it_holds():
+    """A last's toe tip is a pole (the end row collapsed): a ball passing just clear of
+    it had its distance unchecked (0.019 mm of gouge reported at the demo's toe, where
+    the ball cleared it), and where the search ended on the pole with the wrong u it
+    was not nearest.  Here the tip is a cone: the pole is the foot of a point beyond it
+    within 31 deg of the axis (|x| / z <= 0.6), and of no point further out."""
+    S = capsule_surface(zs=[-8.0, -8.0, -2.0, 10.0, 30.0, 50.0, 62.0, 66.0, 72.0],
+                        scale=[0.0, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 0.5, 0.0])
+    tip = np.array([0.0, 0.0, 72.0])
+    th = np.radians(np.arange(0, 360, 15))
+    cone = lambda ratio: np.c_[ratio * np.cos(th), ratio * np.sin(th), np.ones_like(th)]  # noqa: E731
+    for ratio, held in ((0.0, True), (0.3, True), (0.55, True), (0.7, False), (1.0, False)):
+        w = cone(ratio)
+        c = tip + 5.0 * w / np.linalg.norm(w, axis=1, keepdims=True)
+        # from the seeds, and from the pole with every u (the search's worst start)
+        for start in (None, np.c_[np.linspace(0, 1, len(c), endpoint=False), np.full(len(c), S.v_range[1])]):
+            uv, F, _, ok = S.closest(c, uv=start)
+            assert ok.all(), (ratio, start is None)
+            d = np.linalg.norm(c - F, axis=1)
+            ref = _grid_distance(S, c, 1)
+            assert (d <= ref + 1e-9).all(), (ratio, (d - ref).max())
+            if held:
+                assert np.abs(d - 5.0).max() < 1e-9 and np.linalg.norm(F - tip, axis=1).max() < 1e-9
+            else:
+                assert (d < 5.0 - 1e-3).all()
+    # the flat heel end: its pole holds only points on the axis
+    heel = np.array([0.0, 0.0, -8.0])
+    c = heel + np.c_[0.5 * np.cos(th), 0.5 * np.sin(th), np.full(len(th), -5.0)]
+    uv, F, _, ok = S.closest(c, uv=np.c_[np.zeros(len(c)), np.full(len(c), S.v_range[0])])
+    assert ok.all()
+    d = np.linalg.norm(c - F, axis=1)
+    assert (d <= _grid_distance(S, c, 0) + 1e-9).all() and (d < np.linalg.norm(c - heel, axis=1) - 1e-3).all()
+    assert S.closest(heel + [0.0, 0.0, -5.0])[3].all()
+
+
 def test_transformed_surface_is_the_moved_surface():
     S = capsule_surface()
     th = np.radians(7.0)

@@ -101,6 +101,7 @@ class Surface:
         spread = np.linalg.norm(ends - ends.mean(axis=0, keepdims=True), axis=2).max(axis=0)
         self.closed_ends = tuple(bool(x < 1e-7) for x in spread)    # (v start, v end)
         self._seeds = {}
+        self._poles = {}
 
     @classmethod
     def from_skin_net(cls, net):
@@ -216,8 +217,9 @@ class Surface:
         distance, from `uv` or from the nearest seed: (uv (m, 2), foot (m, 3), normal
         (m, 3) unit, from the foot towards the point, converged (m,) bool).
 
-        A point whose foot lands on the v boundary (an open end's rim) or whose Newton
-        steps did not settle is not `converged`; its foot is still the best found."""
+        A point whose foot lands on an open end's rim, on a closed end's pole that does
+        not hold it (_pole_holds), or whose Newton steps did not settle is not
+        `converged`; its foot is still the best found."""
         pts = np.atleast_2d(np.asarray(points, float))
         m = len(pts)
         out_uv = np.empty((m, 2))
@@ -258,11 +260,42 @@ class Surface:
             tan = np.maximum(np.abs(g1) / np.sqrt(a11), np.abs(g2) / np.sqrt(a22))
         return u + du, np.clip(v + dv, *self.v_range), X, np.where(np.isfinite(tan), tan, np.inf)
 
-    def _closest(self, c, uv, iterations, per_span):
-        if uv is None:
-            tree, suv = self.seeds(per_span)
-            uv = suv[tree.query(c)[1]]
-        u, v = uv[:, 0].copy(), uv[:, 1].copy()
+    def _pole_holds(self, end, w, tol=1e-4, n=720, chunk=5_000):
+        """Whether a closed end's pole is the foot of points in the unit directions w
+        from it, and the u whose way into the surface points most towards each: at a
+        pole Su = 0 and Newton's tangential test cannot hold, but the pole is a
+        (constrained) minimum where no way into the surface (+-Sv there, one per u)
+        points towards the point, cos(into, w) <= tol for all.  A last's toe tip is
+        one: balls that pass just clear of it went unchecked.  `n` ways round u: missing
+        the worst by 0.25 deg is a slope of 1e-4, nearer by about 1e-8 mm over a ball's
+        radius."""
+        if end not in self._poles:
+            u = np.linspace(*self.u_range, n, endpoint=False)
+            Sv = self.derivatives(u, np.full(n, self.v_range[end]))[2]
+            norm = np.linalg.norm(Sv, axis=1)
+            keep = norm > 0
+            # into the surface: +Sv from the v start, -Sv from the v end
+            into = (1.0 if end == 0 else -1.0) * Sv[keep] / norm[keep, None]
+            self._poles[end] = (into, u[keep])
+        into, u = self._poles[end]
+        best = np.concatenate([np.argmax(w[lo:lo + chunk] @ into.T, axis=1)
+                               for lo in range(0, len(w), chunk)]).astype(int) if len(w) else np.zeros(0, int)
+        return np.einsum("ij,ij->i", w, into[best]) <= tol, u[best]
+
+    def _nearest_inward(self, end, u, c, levels=40):
+        """The v nearest each c along the row of constant u from a closed end's pole
+        (levels from 1e-7 to one knot span, geometric): near a pole a Newton step in u is
+        a long way round for a short way over the surface, so the search restarts where
+        it is already close."""
+        vb = self.v_range[end]
+        span = np.diff(self.v_knots[:2] if end == 0 else self.v_knots[-2:])[0]
+        dv = (1 - 2 * end) * span * np.geomspace(1e-7, 1.0, levels)
+        V = vb + dv[None, :] + np.zeros((len(u), 1))
+        X = self(np.repeat(u, levels), V.ravel()).reshape(len(u), levels, 3)
+        k = np.argmin(np.linalg.norm(X - c[:, None, :], axis=2), axis=1)
+        return V[np.arange(len(u)), k]
+
+    def _newton(self, u, v, c, iterations):
         tan = np.full(len(c), np.inf)
         act = np.arange(len(c))
         for _ in range(iterations):
@@ -271,6 +304,39 @@ class Surface:
             u[act], v[act], _, t = self.foot_step(u[act], v[act], c[act])
             tan[act] = t
             act = act[t >= 1e-9]
+        return tan
+
+    def _closest(self, c, uv, iterations, per_span, restarts=2):
+        if uv is None:
+            tree, suv = self.seeds(per_span)
+            uv = suv[tree.query(c)[1]]
+        u, v = uv[:, 0].copy(), uv[:, 1].copy()
+        tan = self._newton(u, v, c, iterations)
+        held = np.zeros(len(c), bool)
+        # a search that ends on a pole which does not hold the point had the wrong u
+        # there (every u is the pole): it goes on from just inside, along the way that
+        # comes nearest
+        for round_ in range(restarts + 1):
+            go = []
+            for end, vb in enumerate(self.v_range):
+                at = np.flatnonzero((v == vb) & ~held)
+                if not (self.closed_ends[end] and len(at)):
+                    continue
+                d = c[at] - self(u[at], v[at])
+                dist = np.linalg.norm(d, axis=1)
+                holds, u_in = self._pole_holds(end, d / np.maximum(dist, 1e-300)[:, None])
+                holds |= dist <= 1e-12
+                held[at[holds]] = True
+                if round_ < restarts and not holds.all():
+                    g = at[~holds]
+                    u[g], v[g] = u_in[~holds], self._nearest_inward(end, u_in[~holds], c[g])
+                    go.append(g)
+            go = np.concatenate(go) if go else np.zeros(0, int)
+            if not len(go):
+                break
+            uu, vv = u[go], v[go]
+            tan[go] = self._newton(uu, vv, c[go], iterations)
+            u[go], v[go] = uu, vv
         X, Xu, Xv = self.derivatives(u, v)[:3]
         d = c - X
         dist = np.linalg.norm(d, axis=1)
@@ -279,7 +345,7 @@ class Surface:
             n = np.where((dist > 1e-12)[:, None], d / dist[:, None],
                          n / np.linalg.norm(n, axis=1)[:, None])
         inside = (v > self.v_range[0]) & (v < self.v_range[1])
-        conv = (tan < 1e-7) & inside
+        conv = ((tan < 1e-7) & inside) | held
         u0, u1 = self.u_range
         return np.c_[u0 + np.mod(u - u0, u1 - u0), v], X, n, conv
 
