@@ -5,9 +5,10 @@ import pytest
 from LastWorkbench.core.errors import InputError
 from LastWorkbench.core.toolpath.cutter import flat_scallop, scallop_on_centre_curve, stepover_for_scallop
 from LastWorkbench.core.toolpath.post import load_machine
-from LastWorkbench.core.toolpath.moves import cover_path, xyz
+from LastWorkbench.core.toolpath.moves import cover_path, spacing_for_margin, xyz
 from LastWorkbench.core.toolpath.stock import path_gouge, simulate
-from LastWorkbench.core.toolpath.strategy import Pass, allowed_pitch, finishing_helix, plan
+from LastWorkbench.core.toolpath.strategy import (Pass, ProtectedShape, allowed_pitch, bound_moves, finishing_helix,
+                                                  plan)
 from tests.core.toolpath_meshes import domed, ring_mesh, spheroid
 
 
@@ -167,6 +168,31 @@ def test_every_move_is_bounded_not_only_where_refine_looks():
     assert path_gouge(tp)[0] > 0.007
 
 
+def test_a_move_that_cuts_the_corner_of_a_jump_is_judged_by_its_depth():
+    """Where the ball's side meets an end face, R* jumps (here from the stub's 9 mm to
+    the rim's 20 mm within microns of z), and R* - R along a move across it is the
+    jump's 11 mm, while the ball is in the face by the move's z past the jump.  A move
+    2 microns past stays as it is (it was split six times and lifted); one 40 microns
+    past is still bounded, to the exact depth."""
+    from LastWorkbench.core.toolpath.envelope import MeshDistance
+    v, f = revolution(np.full(4, 20.0), np.linspace(0, 30, 4), m=120)
+    m = machine()
+    shape = ProtectedShape(v, f, 3.0, m["clamp_stubs"])
+    dist = MeshDistance(v, f)
+    for past, kept in ((0.002, True), (0.04, False)):
+        a = np.array([10.0, 10.0 + 2 * past])
+        z = np.array([-3.0 - past, -3.0 + past])
+        R = shape.centre_radius(a, z)
+        assert R[1] - R[0] > 10.0
+        a2, z2, R2 = bound_moves(shape, a, z, R, 3.0, 0.006)
+        assert (len(a2) == 2) == kept, (past, len(a2))
+        aq, zq, Rq, e = cover_path(a2, z2, R2, 3.0, spacing_for_margin(3.0))
+        depth = 3.0 - dist(xyz(aq, zq, Rq), reach=3.0)
+        assert depth.max() + e.max() <= 0.006 + 1e-9
+        if kept:
+            assert 0.001 < depth.max() < 0.003          # it does cut the corner, by microns
+
+
 def test_path_gouge_deepest_first_finds_the_exhaustive_maximum():
     """The path check takes exact distances deepest first and stops once R* - R (a bound
     on the depth) is below the deepest cut found: it must report what the exact distance
@@ -195,7 +221,7 @@ def test_roughing_stepdown_allowance_and_stubs():
     v, f = revolution(np.full(4, 20.0), z, m=120)
     m = machine(blank={"radius": 32.0, "margin": 0, "offset": None}, angle_step_deg=6.0)
     m["roughing"] = dict(m["roughing"], stepdown=3.0, allowance=0.8)
-    tp = plan(v, f, 6.0, 0.05, m)
+    tp = plan(v, f, 6.0, 0.3, m)     # the finish is not under test here
     rough = [p for p in tp.passes if p.op == "rough"]
     assert len(rough) >= 3
     # the layers step down by at most the stepdown, and stop at the allowance

@@ -334,3 +334,23 @@ class MeshDistance:
             todo = todo[~sure]
             k *= 4
         return out
+
+
+def ball_depth(centres, r, surface=None, mesh_distance=None, fallback=None):
+    """How deep balls of radius r at `centres` are in the last (< 0: clear by that much,
+    -inf: further than r).  On the B-spline, r less the distance to it where its closest
+    point settles and `fallback(mask)` elsewhere (a bound such as the drop-cutter's
+    R* - R); with no surface, r less the distance to the mesh.
+
+    Not R* - R alone: that bounds the depth but at a jump (the ball's side meeting an end
+    face) it is the jump's height, millimetres, for a ball that is in the last by a few
+    microns where a move cuts the corner."""
+    centres = np.atleast_2d(np.asarray(centres, float))
+    if surface is None:
+        return r - mesh_distance(centres, reach=r)
+    depth = np.full(len(centres), np.nan)
+    _, X, _, ok = surface.closest(centres)
+    depth[ok] = r - np.linalg.norm(centres[ok] - X[ok], axis=1)
+    if not ok.all():
+        depth[~ok] = fallback(~ok)
+    return depth

@@ -34,7 +34,8 @@ Why by hand: no library simulates a rotary 4-axis ball-end cut.
 """
 import numpy as np
 
-from .envelope import MeshDistance, SweptBall, face_normals, meridian_segments, path_samples, profile
+from .envelope import (MeshDistance, SweptBall, ball_depth, face_normals, meridian_segments, path_samples,
+                       profile)
 from .moves import cover_path, spacing_for_margin, xyz
 from .post import move_table
 from .surface_drop import mesh_reach
@@ -138,22 +139,11 @@ def path_gouge(toolpath, spacing=None, margin=1e-3, flag=1e-3, dist=None, chunk=
     dist = dist or MeshDistance(pv, f)
 
     def depth_exact(a, z, R):
-        # to the design surface where its closest point is found, else the drop-cutter's
-        # bound R* - R (on the custom last's heel point, where the surface's rows meet,
-        # Newton does not settle for a few centres; the mesh there, only within its
-        # tolerance of the surface, made 0.012 mm of a ball that touches), and on a
-        # mesh alone the exact distance to it
-        c = xyz(a, z, R)
-        depth = np.full(len(c), np.nan)
-        ok = np.zeros(len(c), bool)
-        if surface is not None:
-            _, X, _, ok = surface.closest(c)
-            depth[ok] = r - np.linalg.norm(c[ok] - X[ok], axis=1)
-            if not ok.all():
-                depth[~ok] = drop.centre_radius(np.mod(a[~ok], 360.0), z[~ok]) - R[~ok]
-        else:
-            depth = r - dist(c, reach=r)
-        return depth
+        # on the custom last's heel point, where the surface's rows meet, Newton did not
+        # settle for a few centres; the mesh there, only within its tolerance of the
+        # surface, made 0.012 mm of a ball that touches: the drop-cutter's bound instead
+        return ball_depth(xyz(a, z, R), r, surface, dist,
+                          lambda m: drop.centre_radius(np.mod(a[m], 360.0), z[m]) - R[m])
 
     if drop is None:
         from .droptool import DropCutter

@@ -29,7 +29,8 @@ import numpy as np
 from ..errors import InputError
 from .cutter import BallCutter, flat_scallop, stepover_for_scallop
 from .droptool import DropCutter, check_mesh, stub_centre_radius
-from .moves import cover_moves, spacing_for_margin
+from .envelope import MeshDistance, ball_depth
+from .moves import cover_moves, spacing_for_margin, xyz
 from .parallel import ParallelDrop
 from .surface_drop import SurfaceDrop
 
@@ -180,6 +181,7 @@ class ProtectedShape:
             self.drop = ParallelDrop(self.drop, workers)
         self.r = radius
         self.allowance = allowance
+        self.mesh, self.surface, self._distance = (v, f), surface, None
         zmin, zmax = float(v[:, 2].min()), float(v[:, 2].max())
         z_in, z_out = axis_crossings(v, f)
         heel, toe = stubs.get("heel", {}), stubs.get("toe", {})
@@ -197,6 +199,20 @@ class ProtectedShape:
         for z0, z1, rs in self.stubs:
             R = np.maximum(R, stub_centre_radius(z, self.r + self.allowance, z0, z1, rs))
         return R
+
+    def depth(self, a, z, R, R_star):
+        """How deep balls at (a, z, R) are in the last or a stub (a bound, mm; R_star
+        their centre_radius): in the last by its exact distance (envelope.ball_depth,
+        R_star - R where that is not found), in a stub in closed form."""
+        r = self.r + self.allowance
+        if self.surface is None and self._distance is None:
+            self._distance = MeshDistance(*self.mesh)
+        depth = ball_depth(xyz(a, z, R), r, self.surface,
+                           self._distance, lambda m: R_star[m] - R[m])
+        for z0, z1, rs in self.stubs:
+            out = np.hypot(np.maximum(R - rs, 0.0), np.maximum(np.maximum(z0 - z, z - z1), 0.0))
+            depth = np.maximum(depth, r - out)
+        return depth
 
 
 # -- finishing --------------------------------------------------------------------------
@@ -393,7 +409,11 @@ def bound_moves(shape, a, z, R, radius, tol, margin=1e-3, rounds=6):
         g = todo[k]
         aq, zq = a[g] + t * (a[g + 1] - a[g]), z[g] + t * (z[g + 1] - z[g])
         Rq = shape.centre_radius(np.mod(aq, 360.0), zq)
-        over = Rq - (R[g] + t * (R[g + 1] - R[g])) + e[k]
+        Rl = R[g] + t * (R[g + 1] - R[g])
+        over = Rq - Rl + e[k]
+        hi = np.flatnonzero(over > tol)
+        if len(hi):         # R* - R is loose where R* jumps: the exact depth there
+            over[hi] = np.minimum(over[hi], shape.depth(aq[hi], zq[hi], Rl[hi], Rq[hi]) + e[k][hi])
         # per move: its deepest sample
         order = np.lexsort((-over, k))
         first = order[np.r_[True, k[order][1:] != k[order][:-1]]]
