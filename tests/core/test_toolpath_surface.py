@@ -237,3 +237,63 @@ def test_the_ball_rests_on_a_flat_end_face_where_the_mesh_says_it_misses():
     hit = np.isfinite(R)
     assert hit.sum() > 0.5 * len(R) and drop.stats["over_jumps"] > 0
     assert _inside_at_or_above(S, a[hit], z[hit], R[hit], 3.0).max() < 1e-4
+
+
+def _off_axis_tip():
+    """A capsule whose toe end is a rounded cone with its tip 12 mm off the axis, at
+    a = 0 (as a last's toe)."""
+    from LastWorkbench.core.toolpath.surface import Surface
+    S0 = capsule_surface(zs=[-8.0, -8.0, -2.0, 10.0, 30.0, 50.0, 62.0, 68.0, 72.0],
+                         scale=[0.0, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 0.6, 0.0])
+    P = S0.poles.copy()
+    P[:, -1, 1] += 12.0
+    P[:, -2, 1] += 6.0
+    return Surface(P, S0.u_knots, S0.u_mults, S0.v_knots, S0.v_mults)
+
+
+def test_closest_point_near_an_off_axis_tip_settles_on_the_nearest():
+    """Near a pole Newton's full steps can go round in a cycle (on the demo's toe, 5.08
+    to 5.13 mm and back for 40 steps, then the check fell back to a bound 3.4 mm off);
+    a step that lands further is taken back half way, so the search never ends further
+    than it started.  Points 3 to 6 mm beyond the tip, every way: from the seeds all
+    settle, none further than a fine grid of the tip's cap."""
+    S = _off_axis_tip()
+    tip = S(np.zeros(1), np.array([S.v_range[1]]))[0]
+    rng = np.random.default_rng(7)
+    w = rng.normal(size=(300, 3))
+    w[:, 2] = np.abs(w[:, 2]) + 0.3
+    c = tip + w / np.linalg.norm(w, axis=1, keepdims=True) * rng.uniform(3.0, 6.0, (300, 1))
+    _, F, _, ok = S.closest(c)
+    assert ok.all()
+    assert (np.linalg.norm(c - F, axis=1) <= _grid_distance(S, c, 1) + 1e-9).all()
+    for it in (3, 8, 30):
+        start = np.c_[rng.random(len(c)), S.v_range[1] - rng.uniform(0, 0.3, len(c))]
+        F = S.closest(c, uv=start, iterations=it)[1]
+        d0 = np.linalg.norm(c - S(start[:, 0], start[:, 1]), axis=1)
+        assert (np.linalg.norm(c - F, axis=1) <= d0 + 1e-12).all(), it
+
+
+def test_a_ball_that_misses_the_mesh_but_grazes_the_surface_is_held_on_it():
+    """Past an off-axis tip (a last's toe), a ball passing within the mesh's tolerance of
+    the surface misses the mesh (its facets lie inside the convex tip) and was left
+    with no location at all: 0.0107 mm into the demo's toe at z 283.64, 4.3 mm past the
+    tip.  On every ray the drop must be the first touch from outside, and where it says
+    the ball misses, no R along the ray may put it inside."""
+    S = _off_axis_tip()
+    md = DropCutter(*tessellate(S, 0.1)[:2], 3.0, axis=(0.0, 0.0))
+    drop = SurfaceDrop(md, S, 0.1)
+    a, z = np.meshgrid(np.arange(-45.0, 45.0, 1.5), np.arange(73.0, 74.6, 0.05), indexing="ij")
+    a, z = a.ravel(), z.ravel()
+    mesh_miss = ~np.isfinite(md.centre_radius(a, z))
+    R = drop.centre_radius(a, z)
+    hit = np.isfinite(R)
+    grazed = mesh_miss & hit
+    assert grazed.sum() >= 3 and drop.stats["grazing"] == grazed.sum()
+    assert _inside_at_or_above(S, a[hit], z[hit], R[hit], 3.0).max() < 1e-4
+    ar = np.radians(a[grazed])             # touching where held: r from the surface
+    c = np.c_[R[grazed] * np.sin(ar), R[grazed] * np.cos(ar), z[grazed]]
+    assert np.abs(np.linalg.norm(c - S.closest(c)[1], axis=1) - 3.0).max() < 2e-4
+    miss = ~hit
+    assert miss.sum() > 500
+    inside = _inside_at_or_above(S, a[miss], z[miss], np.zeros(miss.sum()), 3.0, reach=16.0, step=0.025)
+    assert inside.max() < 1e-4

@@ -296,14 +296,27 @@ class Surface:
         return V[np.arange(len(u)), k]
 
     def _newton(self, u, v, c, iterations):
+        """foot_step until the point is the foot (tan < 1e-9), in place on u, v; a step
+        that lands further from c is taken back half way (near a pole full steps went
+        round in a cycle, 5.08 to 5.13 mm and back, 40 steps without settling).  Where
+        it did not settle, u, v are the nearest point it met.  Returns tan."""
         tan = np.full(len(c), np.inf)
+        near = np.full(len(c), np.inf)          # squared distance at the last point kept
+        ku, kv = u.copy(), v.copy()             # the last point kept
         act = np.arange(len(c))
         for _ in range(iterations):
             if not len(act):
                 break
-            u[act], v[act], _, t = self.foot_step(u[act], v[act], c[act])
-            tan[act] = t
-            act = act[t >= 1e-9]
+            nu, nv, X, t = self.foot_step(u[act], v[act], c[act])
+            d2 = np.einsum("ij,ij->i", X - c[act], X - c[act])
+            worse = d2 > near[act] * (1.0 + 1e-12)
+            keep, back = act[~worse], act[worse]
+            near[keep], ku[keep], kv[keep], tan[keep] = d2[~worse], u[keep], v[keep], t[~worse]
+            u[keep], v[keep] = nu[~worse], nv[~worse]
+            u[back], v[back] = 0.5 * (ku[back] + u[back]), 0.5 * (kv[back] + v[back])
+            act = np.r_[keep[t[~worse] >= 1e-9], back]
+        left = tan >= 1e-9
+        u[left], v[left] = ku[left], kv[left]
         return tan
 
     def _closest(self, c, uv, iterations, per_span, restarts=2):

@@ -41,9 +41,11 @@ the other side of the surface's: where the drop of a ball larger by the window o
 mesh (an upper bound) is a millimetre or more above the location, the ball comes down
 the ray from there by sphere tracing (_over_jumps).  Everywhere, the ball must be clear
 of the surface: where the surface point closest to its centre is nearer than r, the
-search restarts from it (_clear_elsewhere).  `stats` counts the locations taken from
-the surface, those where the mesh's stood, those in the end zones, and those the two
-checks moved.
+search restarts from it (_clear_elsewhere).  And where the ball misses the mesh
+altogether (past a tip) but the larger ball does not, it may still graze the surface:
+it comes down the ray the same way (_grazing).  `stats` counts the locations taken from
+the surface, those where the mesh's stood, those in the end zones, and those the
+checks moved or found.
 
 Why by hand: no library drops a cutter on a B-spline surface.
 """
@@ -72,7 +74,7 @@ class SurfaceDrop:
         self.iterations = int(iterations)
         self.facing = float(facing)       # least cosine of the contact normal to the ray
         self.stats = {"on_surface": 0, "from_mesh": 0, "at_the_ends": 0, "over_jumps": 0,
-                      "cleared_elsewhere": 0}
+                      "cleared_elsewhere": 0, "grazing": 0}
         # the end zones: ball centres within end_depth (in z) of the last's ends
         self.zmin, self.zmax = float(mesh_drop.v[:, 2].min()), float(mesh_drop.v[:, 2].max())
         self.end_depth = float(end_depth)
@@ -107,7 +109,27 @@ class SurfaceDrop:
         hit = np.flatnonzero(np.isfinite(R))
         if len(hit):
             R[hit] = self.finish(a_deg.ravel()[hit], z.ravel()[hit], R[hit], touch[hit])
+        miss = np.flatnonzero(~np.isfinite(R))
+        if len(miss):
+            R[miss] = self._grazing(a_deg.ravel()[miss], z.ravel()[miss], max(floor, 0.0))
         return np.maximum(R, floor).reshape(shape)
+
+    def _grazing(self, a_deg, z, lowest):
+        """Rays on which the ball misses the mesh can still graze the surface: the mesh
+        is within its tolerance of it, and past the toe's tip a ball passing within
+        that of the mesh went unchecked (0.0107 mm into the demo's toe, at A 99.2 deg,
+        z 283.64, R 11.75 for a 10 mm ball).  Where the larger ball (big_ball) hits the
+        mesh, the ball comes down the ray as in _over_jumps, to `lowest` at most."""
+        a = np.radians(a_deg)
+        best = np.full(len(z), -np.inf)
+        ex, ey = np.sin(a), np.cos(a)
+        # more steps than over a jump: a ray beside a flat end face keeps its gap, a few
+        # hundredths, for millimetres (at the iteration limit the ball stays held there,
+        # on the safe side)
+        out = self._clear_elsewhere(ex, ey, z, self._over_jumps(a_deg, ex, ey, z, best, jump=-np.inf,
+                                                                iterations=2000, lowest=lowest))
+        self.stats["grazing"] += int(np.isfinite(out).sum())
+        return out
 
     def tip_radius(self, a_deg, z, floor=-np.inf):
         return self.centre_radius(a_deg, z, floor) - self.r
@@ -171,7 +193,8 @@ class SurfaceDrop:
             self._big = DropCutter(self.mesh.v, self.mesh.f, self.r + self.window, axis=self.axis)
         return self._big
 
-    def _over_jumps(self, a_deg, ex, ey, z, best, jump=1.0, iterations=150, tol=1e-4):
+    def _over_jumps(self, a_deg, ex, ey, z, best, jump=1.0, iterations=150, tol=1e-4,
+                    lowest=-np.inf):
         """Where the location jumps (the ball's side meets an end face: the heel's back,
         the toe's tip), the surface's jump can sit up to the mesh's tolerance off the
         mesh's, and the ball then rests on the face's rim, millimetres above any start
@@ -194,7 +217,7 @@ class SurfaceDrop:
         ex, ey, z = ex[idx], ey[idx], z[idx]
         R = top[idx] + 1e-6
         centre = lambda k: np.c_[R[k] * ex[k], R[k] * ey[k], z[k]]
-        floor = np.where(np.isfinite(best[idx]), best[idx], -np.inf)
+        floor = np.where(np.isfinite(best[idx]), best[idx], lowest)
         act = np.arange(len(R))
         hit = np.zeros(len(R), bool)
         foot = np.zeros((len(R), 2))
