@@ -55,6 +55,7 @@ def test_writes_program_and_report(step, tmp_path):
     assert rep["tool"]["diameter_mm"] == 6.0
     assert rep["max_gouge_mm"] <= 0.01
     assert 0.05 < rep["max_scallop_mm"] <= 0.1 * 1.1
+    assert len(rep["scallop_worst_at_theta_z"]) == 2
     assert rep["not_machined"]["stub"]["fraction"] > 0 and "stub" in rep["left_by_design"]
     text = out.read_text()
     assert "G93" in text and text.rstrip().endswith("M2")

@@ -128,6 +128,7 @@ def summary(tp, machine, sim, args, n_triangles):
         "max_gouge_mm": sim["max_gouge_mm"],
         "max_scallop_mm": sim["max_scallop_mm"],
         "p99_scallop_mm": sim["p99_scallop_mm"],
+        "scallop_worst_at_theta_z": sim["scallop_worst_at"],
         "cycle_time_s": sim["cycle_time_s"],
         "gouge": {"on_meridians_mm": sim["max_gouge_on_meridians_mm"],
                   "along_the_path_mm": sim["max_gouge_on_path_mm"],

@@ -105,9 +105,12 @@ def test_domed_cylinder_pitch_gouge_scallop():
     z0, pitch = turn_pitches(fin)
     pb = pitch[(z0 > 12) & (z0 < 26)]
     assert np.all(pb <= flat * 1.0001) and pb.mean() > 0.9 * flat
-    rep, left, _ = simulate(tp, m, n_theta=4, dz=0.1)
+    rep, left, (theta, zg) = simulate(tp, m, n_theta=4, dz=0.1)
     assert rep["max_gouge_mm"] <= 0.01 and rep["sim_grid"]["path_points_checked"] > 0
     assert 0.5 * 0.05 < rep["max_scallop_mm"] <= 0.05 * 1.1
+    # the worst scallop is named where the map has it
+    j, k = np.unravel_index(np.nanargmax(left), left.shape)
+    assert rep["scallop_worst_at"][0] == theta[j] and abs(rep["scallop_worst_at"][1] - zg[k]) <= 0.1 + 1e-9
     assert rep["machined_fraction"] > 0.85
     assert 0 < rep["not_machined"]["stub"]["fraction"] < 0.12          # discs of r_stub + r
 

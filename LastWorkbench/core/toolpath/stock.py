@@ -233,6 +233,10 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
     else:
         gouge_p, gouge_at, n_checked, spacing = 0.0, None, 0, None
     sc = np.where(finite, left, np.inf)[fin]
+    scallop_at = None
+    if sc.size:                     # where people look first on the map
+        k = int(np.flatnonzero(fin)[np.argmax(sc)])
+        scallop_at = (float(theta[j_all[k]]), float(P[k, 2]))
     total = float(area.sum())
     excluded = {REASONS[c]: {"area_mm2": float(area[code == c].sum()),
                              "fraction": float(area[code == c].sum() / total) if total else 0.0,
@@ -246,6 +250,7 @@ def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughi
         "gouge_path_worst_at": gouge_at,
         "gouge_meridian_worst_at": gouge_m_at,
         "max_scallop_mm": float(sc.max()) if sc.size else 0.0,
+        "scallop_worst_at": scallop_at,
         "p99_scallop_mm": float(np.percentile(sc, 99)) if sc.size else 0.0,
         "mean_left_mm": float(np.mean(sc[np.isfinite(sc)])) if np.isfinite(sc).any() else 0.0,
         "machined_area_mm2": float(area[fin].sum()),
