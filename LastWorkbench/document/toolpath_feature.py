@@ -213,8 +213,9 @@ def _workers():
 
 
 def compute(shape, tool_diameter, scallop, post="linuxcnc", mesh_tolerance=0.05, roughing=True,
-            simulate=True, sim_angles=36, sim_dz=0.1, map_png=None):
-    """Plan, post and (optionally) simulate: (toolpath, gcode text, report dict)."""
+            simulate=True, sim_angles=72, sim_dz=0.1, map_png=None):
+    """Plan, post and (optionally) simulate: (toolpath, gcode text, report dict).  The
+    simulation's 72 meridians (2.5, 7.5, ... deg) lie between the planner's, as the CLI's."""
     from LastWorkbench.core.toolpath.post import gcode, load_machine
     from LastWorkbench.core.toolpath.stock import simulate as run_sim
     from LastWorkbench.core.toolpath.strategy import plan

@@ -71,6 +71,52 @@ def test_kink_in_the_centre_meridian_turns_over_the_stepover(turn_deg):
     assert np.allclose(arc[np.abs(z - 10.0) > flat], flat)             # straight away from it
 
 
+class SlantedFillet:
+    """A centre surface (radius 20 mm) whose meridians turn up 30 deg over a concave
+    arc of radius 1 mm (a fillet of 4 mm on the part, for a 6 mm ball) at z = 10 +
+    8 |sin a|: the fillet runs across the angles at a slant, up to 0.7 mm in z between
+    two of the planner's 5 deg meridians."""
+    r, stubs, z_range = 3.0, [], (0.0, 22.0)
+
+    def centre_radius(self, a, z):
+        u = np.asarray(z, float) - (10.0 + 8.0 * np.abs(np.sin(np.radians(a))))
+        b, rc = np.radians(30.0), 1.0
+        u1 = rc * np.sin(b)
+        arc = rc - np.sqrt(rc * rc - np.clip(u, 0.0, u1) ** 2)
+        return 20.0 + np.where(u <= u1, arc, rc * (1 - np.cos(b)) + np.tan(b) * (u - u1))
+
+    def depth(self, a, z, R, R_star):
+        return np.maximum(R_star - R, 0.0)
+
+
+def meridian_cusp(shape, a, z_turns, r, h=0.004):
+    """Largest material left between the turns at z_turns on the meridian at angle a,
+    in its plane (the planner's cusp relation works there): the part's profile is the
+    inner envelope of the balls along the dense centre meridian."""
+    from scipy.spatial import cKDTree
+    zf = np.arange(z_turns[0], z_turns[-1], h)
+    c = np.c_[zf, shape.centre_radius(np.full_like(zf, a), zf)]
+    t = np.gradient(c, axis=0)
+    t /= np.linalg.norm(t, axis=1)[:, None]
+    P = c + r * np.c_[t[:, 1], -t[:, 0]]                               # towards the axis
+    P = P[cKDTree(c).query(P)[0] >= r - 1e-6]
+    turns = np.c_[z_turns, shape.centre_radius(np.full_like(z_turns, a), z_turns)]
+    return float((cKDTree(turns).query(P)[0] - r).max())
+
+
+def test_a_fillet_slanting_across_the_angles_is_planned_between_them_too():
+    """The helix's pitch at each z is the least that any meridian needs.  With needs
+    known on 5 deg meridians only, a fillet that lies between two of them at some z
+    went unseen there: 0.058 mm left for a 0.05 mm target on the meridians between
+    (0.053 on the grid's own).  The meridians between are now asked where a grid
+    meridian beside them bends; every meridian, 1.25 deg apart, keeps the target."""
+    shape = SlantedFillet()
+    a, z, _, _ = finishing_helix(shape, 3.0, 0.05, shape.z_range, angle_step=2.0, gouge_tol=np.inf)
+    cusps = [meridian_cusp(shape, at, np.interp(np.arange(0.0, a[-1] - 360.0, 360.0) + at, a, z), 3.0)
+             for at in np.arange(0.25, 360.0, 1.25)]
+    assert 0.5 * 0.05 < max(cusps) <= 0.05 * 1.1
+
+
 def test_every_angle_meets_both_ends_of_the_range():
     """The helix starts and ends with a whole turn at the ends of its z range, so the
     heel and toe faces get the ball at every angle (not only where the helix starts or

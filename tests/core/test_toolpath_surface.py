@@ -72,6 +72,31 @@ def test_closest_point_is_the_foot_of_the_normal():
     assert np.einsum("ij,ij->i", NQ, fn).min() > 0.9
 
 
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_onto_turns_normals_out_of_a_closed_surface_whatever_the_facets_say(mirrored):
+    """A mesher can fold a few facets over (the demo's last: at its heel end face), and
+    their normals point in.  The foot points' normals are the surface's outward ones
+    anyway, for either winding of the surface (a mirror image reverses Xu x Xv)."""
+    S = capsule_surface()
+    if mirrored:
+        S = S.transformed(np.diag([-1.0, 1.0, 1.0]), np.zeros(3))
+    assert all(S.closed_ends)
+    v_, f_, _ = tessellate(S, 0.1)
+    tri = v_[f_[::40]]
+    c = tri.mean(1)
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    # outward by construction: the capsule's body and domes face away from its centre
+    out = np.sign(np.einsum("ij,ij->i", fn, c - np.array([0.0, 0.0, 30.0])))
+    fn *= out[:, None]
+    folded = np.arange(len(c)) % 3 == 0
+    fn[folded] *= -1.0
+    Q, NQ = S.onto(c, fn)
+    away = Q - np.array([0.0, 0.0, 30.0])
+    assert np.einsum("ij,ij->i", NQ, away).min() > 0
+    assert np.einsum("ij,ij->i", NQ, fn)[folded].max() < 0         # against the folded facets
+
+
 def _grid_distance(S, c, end, n_u=720, n_v=150):
     """The least distance from each c to a fine grid near the closed end (reference)."""
     vb = S.v_range[end]

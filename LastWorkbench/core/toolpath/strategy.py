@@ -8,7 +8,8 @@ ball-centre radius R; the posts turn them into machine words.
 Finishing: one continuous helix from heel to toe.  Its pitch (the stepover) is chosen per
 turn from the target scallop on the curved surface: the ball centres of neighbouring
 turns lie on the meridian of the centre (offset) surface, whose curvature along the
-axis (from a coarse drop-cutter grid) sets the exact cusp height
+axis (from a coarse drop-cutter grid: 5 deg meridians, and every 0.5 deg between them
+near a bend) sets the exact cusp height
 (cutter.stepover_for_scallop); a convex meridian allows a wider pitch, a concave one
 needs a narrower one, and steep heel/toe flanks a smaller axial pitch for the same
 surface distance.  Along the helix, cutter locations are inserted where the linear move
@@ -274,6 +275,61 @@ def pitch_grid(shape, a_grid, z_lo, z_hi, dz=0.5, fine=0.05, steep=0.5, pad=2):
     return zz[order], np.concatenate([R, shape.centre_radius(A2, Z2)], axis=1)[:, order]
 
 
+def pitch_between_angles(shape, radius, scallop, a_grid, z_grid, R, P, flat, fine=0.5,
+                         bent=0.7, reach=1.5):
+    """The least pitch, per z of the grid, of the meridians between the grid's angles
+    (every `fine` deg) where a grid meridian beside them bends (its allowed arc under
+    `bent` of the flat stepover) within `reach` mm in z; inf elsewhere.
+
+    Where the ball's contact passes from one face to another the centre surface has a
+    crease, and it may run across the angles at a slant: on the demo's last the 5 deg
+    grid met it at 135 deg, z 20.75 and at 140 deg, z 21.9, so at z 21.1 no grid
+    meridian bent (least pitch 0.44 mm) while the one at 136.5 deg needed 0.13 mm; the
+    turns came 0.43 mm apart there and left 0.0277 mm for a 0.02 mm target.  Only the
+    z rows near a bend are asked for: elsewhere neighbouring grid meridians agree."""
+    out = np.full(len(z_grid), np.inf)
+    R1 = np.gradient(R, z_grid, axis=1)
+    hot_rows = P * np.sqrt(1.0 + R1 ** 2) < bent * flat
+    steps = np.arange(1, int(round((a_grid[1] - a_grid[0]) / fine))) * fine
+    if not hot_rows.any() or not len(steps):
+        return out
+    jobs, pa, pz = [], [], []
+    for i in range(len(a_grid)):
+        near = _within(z_grid, z_grid[hot_rows[i] | hot_rows[(i + 1) % len(a_grid)]], reach)
+        # one more millimetre each side: the turning is taken over a stepover around a node
+        pad = _within(z_grid, z_grid[near], 1.0)
+        for s, e in _runs(pad):
+            A, Z = np.meshgrid(np.mod(a_grid[i] + steps, 360.0), z_grid[s:e], indexing="ij")
+            jobs.append((s, e, near[s:e], A.shape))
+            pa.append(A.ravel())
+            pz.append(Z.ravel())
+    if not jobs:
+        return out
+    Rf = shape.centre_radius(np.concatenate(pa), np.concatenate(pz))   # one call: the workers
+    k = 0
+    for s, e, near, shape_ in jobs:
+        n = shape_[0] * shape_[1]
+        Pf = allowed_pitch(radius, scallop, z_grid[s:e], Rf[k:k + n].reshape(shape_)).min(axis=0)
+        k += n
+        out[s:e] = np.where(near, np.minimum(out[s:e], Pf), out[s:e])
+    return out
+
+
+def _within(z, marks, reach):
+    """True at the z nodes within `reach` of one of `marks` (sorted)."""
+    if not len(marks):
+        return np.zeros(len(z), bool)
+    i = np.searchsorted(marks, z)
+    lo, hi = marks[np.clip(i - 1, 0, len(marks) - 1)], marks[np.clip(i, 0, len(marks) - 1)]
+    return np.minimum(np.abs(z - lo), np.abs(hi - z)) <= reach
+
+
+def _runs(mask):
+    """(start, end) of each run of True in mask."""
+    m = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    return list(zip(np.flatnonzero(m == 1), np.flatnonzero(m == -1)))
+
+
 def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0.004,
                     leave_tol=None, a_start=0.0, min_pitch_fraction=0.02, max_refine=8,
                     cusp_share=0.85, grid_dz=0.5, gouge_tol=0.006):
@@ -310,10 +366,12 @@ def finishing_helix(shape, radius, scallop, z_range, angle_step=1.0, chord_tol=0
     a_grid = np.arange(0.0, 360.0, da)
     z_grid, Rg = pitch_grid(shape, a_grid, z_lo, z_hi, dz=grid_dz)
     P = allowed_pitch(radius, scallop, z_grid, Rg)
+    between = pitch_between_angles(shape, radius, scallop, a_grid, z_grid, Rg, P, flat)
     P = np.clip(P, min_pitch_fraction * flat, 3.0 * flat)
     from scipy.ndimage import minimum_filter1d
     P = minimum_filter1d(P, size=3, axis=0, mode="wrap")
-    inv = (1.0 / P).max(axis=0)
+    inv = np.maximum((1.0 / P).max(axis=0),
+                     1.0 / np.clip(between, min_pitch_fraction * flat, np.inf))
     u = np.r_[0.0, np.cumsum(0.5 * (inv[1:] + inv[:-1]) * np.diff(z_grid))]
     N = max(int(np.ceil(u[-1])), 1)
     n = max(int(round(360.0 / angle_step)), 8)

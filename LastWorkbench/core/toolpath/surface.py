@@ -148,9 +148,15 @@ class Surface:
 
     def onto(self, P, N, reach=0.2):
         """Points near the surface (a mesh's, with its outward normals N) moved to their
-        foot points, with the surface's unit normal turned the way N points; where the
-        search does not settle (a closed end's pole, an open end's rim) or lands further
-        than `reach` mm away (another part of the surface), P and N stay."""
+        foot points, with the surface's unit normal outward; where the search does not
+        settle (a closed end's pole, an open end's rim) or lands further than `reach` mm
+        away (another part of the surface), P and N stay.
+
+        Outward is the surface's own side on a closed surface (outward_sign), not each
+        facet's: on the demo's last the mesher folded a few facets at the heel end face
+        (normals along +z on a face whose outside is -z), and the check, turned by them,
+        measured along the wrong side: a 6.0 mm "gouge" where the ball is 0.005 mm
+        clear.  An open surface has no inside; there N decides."""
         uv, X, _, ok = self.closest(P)
         ok &= np.linalg.norm(X - P, axis=1) <= reach
         Xu, Xv = self.derivatives(uv[:, 0], uv[:, 1])[1:3]
@@ -158,8 +164,29 @@ class Surface:
         nn = np.linalg.norm(n, axis=1)
         ok &= nn > 1e-12
         n = n / np.where(ok, nn, 1.0)[:, None]
-        n *= np.where(_dot(n, N) < 0, -1.0, 1.0)[:, None]
+        if all(self.closed_ends):
+            n *= self.outward_sign()
+        else:
+            n *= np.where(_dot(n, N) < 0, -1.0, 1.0)[:, None]
         return np.where(ok[:, None], X, P), np.where(ok[:, None], n, N)
+
+    def outward_sign(self, per_span=8):
+        """+1 where Xu x Xv points out of the closed surface, -1 where in: the sign of
+        the volume it encloses (divergence theorem, V = 1/3 of the integral of X . n dA,
+        midpoint rule on `per_span` points a knot span each way)."""
+        if not hasattr(self, "_outward"):
+            def mids(knots, n):
+                k = np.unique(knots)
+                t = (np.arange(n) + 0.5) / n
+                return (k[:-1, None] + np.diff(k)[:, None] * t).ravel(), \
+                    np.repeat(np.diff(k) / n, n)
+            u, wu = mids(self.u_knots, per_span)
+            v, wv = mids(self.v_knots, per_span)
+            U, V = np.meshgrid(u, v, indexing="ij")
+            X, Xu, Xv = self.derivatives(U.ravel(), V.ravel())[:3]
+            vol = (_dot(X, np.cross(Xu, Xv)) * np.outer(wu, wv).ravel()).sum() / 3.0
+            self._outward = 1.0 if vol >= 0 else -1.0
+        return self._outward
 
     # -- closest points -------------------------------------------------------------------
 
