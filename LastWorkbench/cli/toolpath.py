@@ -177,9 +177,9 @@ def register(sub):
     p.add_argument("--no-roughing", action="store_true", help="finishing only")
     p.add_argument("--jobs", type=int, help="worker processes for the cutter locations "
                                             "(default: the cores this process may use)")
-    # 72: 2.5, 7.5, ... deg, halfway between the planner's 5 deg meridians, where it
-    # interpolates their needs (on its own meridians it knows them)
-    p.add_argument("--sim-angles", type=int, default=72, help="meridians of the stock simulation")
+    from LastWorkbench.core.toolpath.stock import SIM_MERIDIANS
+    p.add_argument("--sim-angles", type=int, default=SIM_MERIDIANS,
+                   help="meridians of the stock simulation (between the planner's)")
     p.add_argument("--sim-dz", type=float, default=0.1,
                    help="spacing of the simulation's surface samples along each meridian, mm")
     p.set_defaults(func=cmd_toolpath)

@@ -213,11 +213,11 @@ def _workers():
 
 
 def compute(shape, tool_diameter, scallop, post="linuxcnc", mesh_tolerance=0.05, roughing=True,
-            simulate=True, sim_angles=72, sim_dz=0.1, map_png=None):
+            simulate=True, sim_angles=None, sim_dz=0.1, map_png=None):
     """Plan, post and (optionally) simulate: (toolpath, gcode text, report dict).  The
-    simulation's 72 meridians (2.5, 7.5, ... deg) lie between the planner's, as the CLI's."""
+    simulation's meridians are stock.SIM_MERIDIANS unless given, as the CLI's."""
     from LastWorkbench.core.toolpath.post import gcode, load_machine
-    from LastWorkbench.core.toolpath.stock import simulate as run_sim
+    from LastWorkbench.core.toolpath.stock import SIM_MERIDIANS, simulate as run_sim
     from LastWorkbench.core.toolpath.strategy import plan
     machine = load_machine(post)
     mesh = {"tolerance_mm": mesh_tolerance}
@@ -229,7 +229,7 @@ def compute(shape, tool_diameter, scallop, post="linuxcnc", mesh_tolerance=0.05,
               "n_cutter_locations": tp.n_cutter_locations, "machine": machine["name"],
               "mesh": dict(mesh, triangles=int(len(f)))}
     if simulate:
-        sim, _, _ = run_sim(tp, machine, n_theta=sim_angles, dz=sim_dz, map_png=map_png)
+        sim, _, _ = run_sim(tp, machine, n_theta=sim_angles or SIM_MERIDIANS, dz=sim_dz, map_png=map_png)
         report.update(sim)
     return tp, text, report
 

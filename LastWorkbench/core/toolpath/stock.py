@@ -41,6 +41,9 @@ from .post import move_table
 from .surface_drop import mesh_reach
 
 REASONS = ("machined", "stub", "undercut", "axis", "shadow")
+# 2.5, 7.5, ... deg: halfway between the planner's 5 deg meridians, where it
+# interpolates their needs (on its own meridians it knows them)
+SIM_MERIDIANS = 72
 UNDERCUT_COS = -0.02          # normal . radial below this: the shank side would touch
 
 
@@ -185,7 +188,7 @@ def _mesh_bound(drop, depth_exact, a, z, R, e, flag, found, chunk):
     return bound
 
 
-def simulate(toolpath, machine, n_theta=36, dz=0.1, map_png=None, include_roughing=False,
+def simulate(toolpath, machine, n_theta=SIM_MERIDIANS, dz=0.1, map_png=None, include_roughing=False,
              path_check=True, step=0.25):
     """Measure the finishing pass (and the roughing passes with include_roughing: they
     stay the allowance above) against the last: `dz` is the spacing of the surface

@@ -102,6 +102,7 @@ class Surface:
         self.closed_ends = tuple(bool(x < 1e-7) for x in spread)    # (v start, v end)
         self._seeds = {}
         self._poles = {}
+        self._outward = None
 
     @classmethod
     def from_skin_net(cls, net):
@@ -174,7 +175,7 @@ class Surface:
         """+1 where Xu x Xv points out of the closed surface, -1 where in: the sign of
         the volume it encloses (divergence theorem, V = 1/3 of the integral of X . n dA,
         midpoint rule on `per_span` points a knot span each way)."""
-        if not hasattr(self, "_outward"):
+        if self._outward is None:
             def mids(knots, n):
                 k = np.unique(knots)
                 t = (np.arange(n) + 0.5) / n
